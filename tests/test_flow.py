@@ -1,0 +1,69 @@
+"""Spec of `flow.py`: the paper's "Flow-matching policies" preliminaries (Eq. 2-5)."""
+
+import pytest
+import torch
+from hypothesis import given
+from hypothesis import strategies as st
+
+from flow import euler_sample, interpolate, sample_tau, target_velocity, time_embedding
+from strategies import action_chunks
+
+
+@given(st.data(), st.integers(1, 4), st.integers(1, 6))
+def test_straight_path_starts_at_noise_and_ends_at_data(data, B, H):
+    noise = data.draw(action_chunks((B, H, 2)))
+    actions = data.draw(action_chunks((B, H, 2)))
+    torch.testing.assert_close(interpolate(noise, actions, torch.zeros(B)), noise)
+    torch.testing.assert_close(interpolate(noise, actions, torch.ones(B)), actions)
+    half = interpolate(noise, actions, torch.full((B,), 0.5))
+    torch.testing.assert_close(half, (noise + actions) / 2)
+
+
+@given(st.data(), st.integers(1, 25))
+def test_euler_sampler_lands_on_the_data_along_the_straight_path(data, steps):
+    noise = data.draw(action_chunks((2, 3, 2)))
+    actions = data.draw(action_chunks((2, 3, 2)))
+    u = target_velocity(noise, actions)
+    taus = []
+
+    def velocity(x, tau):
+        taus.append(tau[0].item())
+        return u
+
+    out = euler_sample(velocity, noise, steps)
+    torch.testing.assert_close(out, actions, rtol=1e-5, atol=1e-4)
+    assert taus == pytest.approx([i / steps for i in range(steps)])
+
+
+@given(st.data(), st.integers(1, 25))
+def test_euler_sampler_follows_the_conditional_field_to_the_data(data, steps):
+    """The field (A - x) / (1 - tau) of the straight path is followed exactly by Euler."""
+    noise = data.draw(action_chunks((1, 4, 2)))
+    actions = data.draw(action_chunks((1, 4, 2)))
+    out = euler_sample(lambda x, tau: (actions - x) / (1 - tau[:, None, None]), noise, steps)
+    torch.testing.assert_close(out, actions, rtol=1e-5, atol=1e-3)
+
+
+def test_training_times_lie_in_the_open_unit_interval_skewed_to_noise():
+    tau = sample_tau(20000, torch.Generator().manual_seed(0))
+    assert tau.min() >= 0.0 and tau.max() <= 0.999
+    # t ~ Beta(1.5, 1) has mean 0.6, so tau = 1 - (0.999 t + 0.001) has mean about 0.4
+    assert abs(tau.mean().item() - (1 - (0.999 * 0.6 + 0.001))) < 0.01
+
+
+def test_time_embedding_separates_nearby_times():
+    e = time_embedding(torch.tensor([0.0, 0.01, 1.0]), 32)
+    assert e.shape == (3, 32) and torch.isfinite(e).all()
+    assert (e[0] - e[1]).abs().max() > 0.1
+
+
+def test_flow_errors_name_the_argument():
+    x = torch.zeros(2, 3, 1)
+    with pytest.raises(ValueError, match="noise"):
+        interpolate(torch.zeros(2, 4, 1), x, torch.zeros(2))
+    with pytest.raises(ValueError, match="tau"):
+        interpolate(x, x, torch.zeros(3))
+    with pytest.raises(ValueError, match="steps"):
+        euler_sample(lambda x, t: x, x, steps=0)
+    with pytest.raises(ValueError, match="actions"):
+        target_velocity(x, torch.full((2, 3, 1), float("inf")))

@@ -1,0 +1,224 @@
+"""Spec of `moh.py`: the paper's section "Mixture of Horizons" (Eq. 9-15).
+
+Action chunk rearrangement (the horizon mask), the gated mixture (Eq. 10-11), the balance loss
+(Eq. 12-14) and the per-horizon losses of Eq. (15), each against a slow loop reference.
+"""
+
+import math
+
+import pytest
+import torch
+from hypothesis import given
+from hypothesis import strategies as st
+
+from moh import (balance_loss, check_horizons, fuse, gate_softmax, horizon_mask,
+                 horizons_from_stride, per_horizon_loss, uniform_alpha)
+from strategies import action_chunks, gate_logits, horizon_problems, horizon_sets
+
+# -- slow, obviously correct references --------------------------------------------------
+
+
+def loop_gate_softmax(logits, horizons):
+    B, N, H = logits.shape
+    out = torch.zeros_like(logits, dtype=torch.float64)
+    for b in range(B):
+        for k in range(H):
+            valid = [n for n in range(N) if k < horizons[n]]
+            m = max(float(logits[b, n, k]) for n in valid)
+            z = sum(math.exp(float(logits[b, n, k]) - m) for n in valid)
+            for n in valid:
+                out[b, n, k] = math.exp(float(logits[b, n, k]) - m) / z
+    return out
+
+
+def loop_balance_loss(alpha, horizons, eps=1e-10):
+    B = alpha.shape[0]
+    bounds = (0,) + tuple(horizons)
+    cvs = []
+    for i in range(1, len(bounds)):
+        steps = range(bounds[i - 1], bounds[i])  # 0-based indices of (h_{i-1}, h_i]
+        active = [n for n, h in enumerate(horizons) if h > bounds[i - 1]]
+        if len(active) < 2:
+            continue
+        usage = [sum(float(alpha[b, n, k]) for b in range(B) for k in steps) / (B * len(steps))
+                 for n in active]
+        mean = sum(usage) / len(usage)
+        var = sum((u - mean) ** 2 for u in usage) / (len(usage) - 1)
+        cvs.append(var / (mean**2 + eps))
+    return sum(cvs) / len(cvs) if cvs else 0.0
+
+
+# -- horizon sets and the mask -----------------------------------------------------------
+
+
+@given(horizon_sets())
+def test_horizon_mask_row_has_exactly_h_leading_trues(hs):
+    mask = horizon_mask(hs)
+    assert mask.shape == (len(hs), hs[-1]) and mask.dtype == torch.bool
+    for n, h in enumerate(hs):
+        assert mask[n, :h].all() and not mask[n, h:].any(), f"horizon_mask row {n} for h={h}"
+
+
+@given(st.integers(1, 60), st.integers(1, 60))
+def test_horizons_from_stride_is_every_multiple_up_to_h_max(h_max, stride):
+    if h_max % stride:
+        with pytest.raises(ValueError, match="stride"):
+            horizons_from_stride(h_max, stride)
+    else:
+        hs = horizons_from_stride(h_max, stride)
+        assert hs == tuple(range(stride, h_max + 1, stride)) and hs[-1] == h_max
+        assert check_horizons(hs) == hs
+
+
+def test_paper_default_horizon_set():
+    assert horizons_from_stride(30, 3) == (3, 6, 9, 12, 15, 18, 21, 24, 27, 30)
+
+
+# -- the gate (Eq. 10) -------------------------------------------------------------------
+
+
+@given(st.data())
+def test_gate_weights_are_a_distribution_over_valid_horizons(data):
+    hs = data.draw(horizon_sets())
+    alpha = gate_softmax(data.draw(gate_logits(hs)), hs)
+    mask = horizon_mask(hs)
+    assert (alpha >= 0).all()
+    assert (alpha[:, ~mask] == 0).all(), "gate_softmax: invalid horizons must get exactly 0"
+    torch.testing.assert_close(alpha.sum(1), torch.ones(alpha.shape[0], hs[-1]))
+
+
+@given(st.data())
+def test_gate_softmax_equals_loop_reference(data):
+    hs = data.draw(horizon_sets())
+    logits = data.draw(gate_logits(hs))
+    torch.testing.assert_close(gate_softmax(logits, hs).double(), loop_gate_softmax(logits, hs))
+
+
+@given(st.data())
+def test_gate_weights_stay_finite_under_extreme_logits(data):
+    hs = data.draw(horizon_sets())
+    logits = data.draw(gate_logits(hs, elements=st.sampled_from([-1e4, 1e4, 0.0, 3e4, -3e4])))
+    alpha = gate_softmax(logits, hs)
+    assert torch.isfinite(alpha).all()
+    torch.testing.assert_close(alpha.sum(1), torch.ones(alpha.shape[0], hs[-1]))
+
+
+def test_uniform_alpha_is_one_over_active_count():
+    alpha = uniform_alpha((1, 3), batch=2)
+    assert torch.equal(alpha[0, :, 0], torch.tensor([0.5, 0.5]))
+    assert torch.equal(alpha[1, :, 2], torch.tensor([0.0, 1.0]))
+
+
+# -- the fusion (Eq. 11) -----------------------------------------------------------------
+
+
+@given(horizon_problems())
+def test_fusion_is_a_convex_combination_of_valid_horizons(problem):
+    hs, alpha, per_h = problem
+    fused = fuse(per_h, alpha)
+    mask = horizon_mask(hs)[None, :, :, None]
+    lo = torch.where(mask, per_h, torch.tensor(float("inf"))).amin(1)
+    hi = torch.where(mask, per_h, torch.tensor(float("-inf"))).amax(1)
+    assert (fused >= lo - 1e-4).all() and (fused <= hi + 1e-4).all()
+
+
+@given(horizon_problems())
+def test_fusion_equals_loop_reference(problem):
+    hs, alpha, per_h = problem
+    B, N, H, D = per_h.shape
+    ref = torch.zeros(B, H, D)
+    for b in range(B):
+        for k in range(H):
+            for n in range(N):
+                if k < hs[n]:
+                    ref[b, k] += alpha[b, n, k] * per_h[b, n, k]
+    torch.testing.assert_close(fuse(per_h, alpha), ref, rtol=1e-5, atol=1e-4)
+
+
+@given(st.data())
+def test_fusion_of_agreeing_horizons_is_the_common_prediction(data):
+    hs = data.draw(horizon_sets())
+    alpha = gate_softmax(data.draw(gate_logits(hs, batch=2)), hs)
+    common = data.draw(action_chunks((2, hs[-1], 2)))
+    per_h = common[:, None].expand(-1, len(hs), -1, -1).clone()
+    per_h[:, ~horizon_mask(hs)] = float("nan")  # padded slots must not leak, even as NaN
+    torch.testing.assert_close(fuse(per_h, alpha), common, rtol=1e-5, atol=1e-4)
+
+
+# -- the balance loss (Eq. 12-14) --------------------------------------------------------
+
+
+@given(horizon_problems())
+def test_balance_loss_equals_loop_reference_and_is_nonnegative(problem):
+    hs, alpha, _ = problem
+    loss = balance_loss(alpha, hs)
+    assert loss.dim() == 0 and loss >= 0
+    assert math.isclose(loss.item(), loop_balance_loss(alpha.double(), hs), rel_tol=1e-4, abs_tol=1e-6)
+
+
+@given(horizon_sets(), st.integers(1, 4))
+def test_balance_loss_is_zero_for_uniform_usage(hs, B):
+    assert balance_loss(uniform_alpha(hs, B), hs).item() == pytest.approx(0.0, abs=1e-9)
+
+
+@given(horizon_problems(), st.randoms())
+def test_balance_loss_is_invariant_to_permuting_the_batch(problem, rnd):
+    hs, alpha, _ = problem
+    perm = list(range(alpha.shape[0]))
+    rnd.shuffle(perm)
+    torch.testing.assert_close(balance_loss(alpha[perm], hs), balance_loss(alpha, hs))
+
+
+def test_balance_loss_penalises_a_collapsed_gate():
+    hs = (2, 4)
+    alpha = gate_softmax(torch.tensor([[[10.0] * 4, [-10.0] * 4]]), hs)
+    assert balance_loss(alpha, hs) > 1.0  # one horizon takes everything: CV^2 = 2 for N = 2
+
+
+def test_balance_loss_of_a_single_horizon_is_zero_with_a_graph():
+    logits = torch.randn(2, 1, 5, requires_grad=True)
+    loss = balance_loss(gate_softmax(logits, (5,)), (5,))
+    loss.backward()
+    assert loss.item() == 0.0 and logits.grad is not None
+
+
+# -- per-horizon losses (Eq. 15) ---------------------------------------------------------
+
+
+@given(st.data())
+def test_per_horizon_loss_averages_the_first_h_steps_only(data):
+    hs = data.draw(horizon_sets())
+    err = data.draw(action_chunks((2, len(hs), hs[-1], 2))).abs()
+    ref = torch.stack([err[:, n, :h].mean() for n, h in enumerate(hs)])
+    err_padded = err.clone()
+    err_padded[:, ~horizon_mask(hs)] = float("nan")
+    torch.testing.assert_close(per_horizon_loss(err_padded, hs), ref, rtol=1e-5, atol=1e-5)
+
+
+# -- bad input ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("bad", [(), (3, 3), (5, 2), (0, 4), (1.0, 2), (True, 2), "abc", None])
+def test_check_horizons_rejects_bad_sets_naming_the_argument(bad):
+    with pytest.raises(ValueError, match="horizons"):
+        check_horizons(bad)
+
+
+@pytest.mark.parametrize("h_max, stride, name", [(0, 1, "h_max"), (6, 0, "stride"), (7, 2, "stride")])
+def test_horizons_from_stride_rejects_bad_values(h_max, stride, name):
+    with pytest.raises(ValueError, match=name):
+        horizons_from_stride(h_max, stride)
+
+
+def test_shape_and_finiteness_errors_name_the_argument():
+    hs = (2, 4)
+    with pytest.raises(ValueError, match="logits"):
+        gate_softmax(torch.zeros(1, 3, 4), hs)
+    with pytest.raises(ValueError, match="logits"):
+        gate_softmax(torch.full((1, 2, 4), float("nan")), hs)
+    with pytest.raises(ValueError, match="alpha"):
+        fuse(torch.zeros(1, 2, 4, 2), torch.zeros(1, 2, 3))
+    with pytest.raises(ValueError, match="alpha"):
+        balance_loss(torch.zeros(1, 2, 5), hs)
+    with pytest.raises(ValueError, match="error"):
+        per_horizon_loss(torch.zeros(1, 2, 4), hs)
