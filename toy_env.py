@@ -1,0 +1,323 @@
+"""A 2D pymunk push/reach benchmark with scripted demonstrations, standing in for LIBERO.
+
+Reading order: after the method files (`moh.py` ... `policy.py`); `train_toy.py` uses it.
+The paper's evidence (arXiv 2511.19433, section "Simulation Experiments") comes from LIBERO's
+suites, from short to long; `TASKS` mirrors that structure on a table seen from above:
+
+- "reach":     reach a small target and stop on it (tight tolerance): short, precision;
+- "detour":    reach a goal behind an obstacle that the expert passes left or right at random:
+               multimodal demonstrations, where re-deciding every few steps can dither;
+- "push":      push a puck into a goal region: closed-loop contact control;
+- "push-park": push the puck into its goal, then park the agent on a small spot: long and
+               multi-stage, with a precise ending.
+
+Physics follows PushT (zero gravity, damping 0 so a pushed body stops when no longer pushed, a
+circular agent driven toward commanded target positions by a PD law at 10 Hz), with one change:
+the agent is a dynamic body (PushT's is kinematic), so walls stop it and it cannot squeeze the
+puck through them. Units are centimetres on a 100 x 100 table.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import pymunk
+
+TASKS = ("reach", "detour", "push", "push-park")
+MAX_STEPS = {"reach": 40, "detour": 60, "push": 120, "push-park": 160}
+
+SIZE = 100.0  # the table is [0, SIZE]^2
+AGENT_R, PUCK_R, OBSTACLE_R = 3.0, 4.0, 10.0
+KP, KD = 100.0, 20.0  # PD gains, as PushT
+MAX_SPEED = 60.0  # the agent's speed limit, cm/s
+SUBSTEPS, DT = 5, 0.02  # 5 physics substeps of 20 ms: one control step is 0.1 s (10 Hz)
+REACH_TOL, STOP_SPEED, PUCK_TOL = 1.5, 2.0, 4.0
+OBS_DIM, ACT_DIM = 10 + len(TASKS), 2
+
+
+@dataclass
+class Episode:
+    """One demonstration: observations[t] is what actions[t] answered."""
+
+    observations: np.ndarray  # (T, OBS_DIM) float32
+    actions: np.ndarray  # (T, ACT_DIM) float32
+    seed: int
+
+
+# ---------------------------------------------------------------------------------------
+# The environment
+# ---------------------------------------------------------------------------------------
+
+
+def _agent_velocity(body, gravity, damping, dt):
+    # The agent ignores the space's damping 0 (meant for the puck) and keeps a speed limit.
+    pymunk.Body.update_velocity(body, gravity, 1.0, dt)
+    speed = body.velocity.length
+    if speed > MAX_SPEED:
+        body.velocity = body.velocity * (MAX_SPEED / speed)
+
+
+class ToyEnv(gym.Env):
+    """One environment class for all tasks; the task is a one-hot in the observation.
+
+    Observation (14,), each in [-1, 1]: agent xy, agent velocity, puck xy, goal xy, aux xy
+    (the reach target's twin, the obstacle, or the parking spot), one-hot task id. Positions are
+    scaled by p / 50 - 1; tasks without a puck report it at the table's centre.
+    Action (2,) in [-1, 1]: the target position of the agent's PD controller, scaled as the
+    observation's positions (target = 50 * (action + 1) cm); actions outside are clipped.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, task: str, render_mode: str | None = None):
+        if task not in TASKS:
+            raise ValueError(f"task: expected one of {TASKS}, got {task!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode: expected None or 'rgb_array', got {render_mode!r}")
+        self.task, self.render_mode = task, render_mode
+        self.task_id = TASKS.index(task)
+        self.max_steps = MAX_STEPS[task]
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, (OBS_DIM,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
+        self.space = None
+
+    # -- world -------------------------------------------------------------------------
+
+    def _build(self, agent: np.ndarray, puck: np.ndarray | None) -> None:
+        space = pymunk.Space()
+        space.gravity = (0.0, 0.0)
+        space.damping = 0.0
+        walls = [((0, 0), (SIZE, 0)), ((SIZE, 0), (SIZE, SIZE)), ((SIZE, SIZE), (0, SIZE)),
+                 ((0, SIZE), (0, 0))]
+        for a, b in walls:
+            seg = pymunk.Segment(space.static_body, a, b, 2.0)
+            seg.friction = 0.5
+            space.add(seg)
+        self.agent = pymunk.Body(5.0, pymunk.moment_for_circle(5.0, 0, AGENT_R))
+        self.agent.velocity_func = _agent_velocity
+        self.agent.position = tuple(agent)
+        agent_shape = pymunk.Circle(self.agent, AGENT_R)
+        agent_shape.friction = 0.5
+        space.add(self.agent, agent_shape)
+        self.puck = None
+        if self.task in ("push", "push-park"):
+            self.puck = pymunk.Body(1.0, pymunk.moment_for_circle(1.0, 0, PUCK_R))
+            self.puck.position = tuple(puck)
+            puck_shape = pymunk.Circle(self.puck, PUCK_R)
+            puck_shape.friction = 0.5
+            space.add(self.puck, puck_shape)
+        if self.task == "detour":
+            obstacle = pymunk.Circle(space.static_body, OBSTACLE_R, tuple(self.aux))
+            obstacle.friction = 0.5
+            space.add(obstacle)
+        self.space = space
+
+    def _sample_layout(self, rng: np.random.Generator):
+        """Start positions (agent, puck or None) and the goal and aux points."""
+        u = lambda lo, hi: rng.uniform(lo, hi, 2)  # noqa: E731
+        far = lambda p, q, d: np.linalg.norm(p - q) >= d  # noqa: E731
+        while True:
+            agent = u(10, 90)
+            if self.task == "reach":
+                goal = u(10, 90)
+                aux = goal.copy()
+                ok = far(agent, goal, 25)
+            elif self.task == "detour":
+                agent = np.array([rng.uniform(35, 65), rng.uniform(8, 15)])
+                goal = np.array([rng.uniform(35, 65), rng.uniform(85, 92)])
+                aux = (agent + goal) / 2 + rng.uniform(-3, 3, 2)  # the obstacle, between them
+                ok = True
+            else:
+                puck, goal, aux = u(25, 75), u(15, 85), u(10, 90)
+                ok = far(puck, goal, 20) and far(agent, puck, 12)
+                if self.task == "push-park":  # longer: a farther push, then a drive to park
+                    ok = ok and far(puck, goal, 30) and far(aux, goal, 40) and far(aux, puck, 10)
+            if ok:
+                break
+        self.goal, self.aux = goal, aux
+        return agent, (puck if self.task in ("push", "push-park") else None)
+
+    # -- gymnasium API -----------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._build(*self._sample_layout(self.np_random))
+        self.steps = 0
+        return self._obs(), self._info()
+
+    def step(self, action):
+        if self.space is None:
+            raise RuntimeError("step() called before reset()")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (ACT_DIM,):
+            raise ValueError(f"action: expected shape ({ACT_DIM},), got {a.shape}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"action: expected finite values, got {a}")
+        target = (np.clip(a, -1.0, 1.0) + 1.0) * (SIZE / 2)
+        body = self.agent
+        for _ in range(SUBSTEPS):
+            pos, vel = body.position, body.velocity
+            body.force = (body.mass * (KP * (target[0] - pos.x) - KD * vel.x),
+                          body.mass * (KP * (target[1] - pos.y) - KD * vel.y))
+            self.space.step(DT)
+        self.steps += 1
+        info = self._info()
+        terminated = info["is_success"]
+        truncated = (not terminated) and self.steps >= self.max_steps
+        return self._obs(), float(terminated), terminated, truncated, info
+
+    def state(self) -> dict[str, np.ndarray]:
+        """The true state in cm (what the scripted expert reads)."""
+        s = {"agent": np.array(self.agent.position), "agent_vel": np.array(self.agent.velocity),
+             "goal": self.goal, "aux": self.aux}
+        s["puck"] = np.array(self.puck.position) if self.puck is not None else np.full(2, SIZE / 2)
+        return s
+
+    def _obs(self) -> np.ndarray:
+        s = self.state()
+        pos = lambda p: np.clip(p / (SIZE / 2) - 1.0, -1.0, 1.0)  # noqa: E731
+        onehot = np.eye(len(TASKS))[self.task_id]
+        return np.concatenate([pos(s["agent"]), np.clip(s["agent_vel"] / MAX_SPEED, -1, 1),
+                               pos(s["puck"]), pos(s["goal"]), pos(s["aux"]), onehot]).astype(np.float32)
+
+    def _info(self) -> dict:
+        s = self.state()
+        parked = lambda p: (np.linalg.norm(s["agent"] - p) < REACH_TOL  # noqa: E731
+                            and np.linalg.norm(s["agent_vel"]) < STOP_SPEED)
+        puck_in = np.linalg.norm(s["puck"] - s["goal"]) < PUCK_TOL
+        if self.task == "reach":
+            success = parked(s["goal"])
+        elif self.task == "detour":
+            success = np.linalg.norm(s["agent"] - s["goal"]) < 2 * REACH_TOL
+        elif self.task == "push":
+            success = puck_in
+        else:
+            success = puck_in and parked(s["aux"])
+        return {"is_success": bool(success), "task": self.task}
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        px = 200
+        yy, xx = np.mgrid[0:px, 0:px]
+        img = np.full((px, px, 3), 245, np.uint8)
+        s = self.state()
+
+        def disc(center, radius, color):
+            cx, cy = center * px / SIZE
+            img[(xx - cx) ** 2 + (yy - (px - cy)) ** 2 <= (radius * px / SIZE) ** 2] = color
+
+        disc(s["goal"], PUCK_TOL if self.puck is not None else 2 * REACH_TOL, (150, 220, 150))
+        if self.task == "detour":
+            disc(s["aux"], OBSTACLE_R, (90, 90, 90))
+        if self.task == "push-park":
+            disc(s["aux"], 2 * REACH_TOL, (150, 180, 240))
+        if self.puck is not None:
+            disc(s["puck"], PUCK_R, (220, 140, 60))
+        disc(s["agent"], AGENT_R, (60, 90, 200))
+        return img
+
+
+def make(task: str, render_mode: str | None = None) -> ToyEnv:
+    """A fresh environment for `task` (one of TASKS)."""
+    return ToyEnv(task, render_mode)
+
+
+# ---------------------------------------------------------------------------------------
+# Scripted experts
+# ---------------------------------------------------------------------------------------
+
+
+def _clip_step(vec: np.ndarray, max_len: float) -> np.ndarray:
+    n = np.linalg.norm(vec)
+    return vec if n <= max_len else vec * (max_len / n)
+
+
+def _via(start: np.ndarray, end: np.ndarray, center: np.ndarray, clearance: float,
+         side: float | None = None) -> np.ndarray:
+    """The next waypoint from start to end that keeps `clearance` from a disc at `center`."""
+    seg = end - start
+    t = np.clip(np.dot(center - start, seg) / max(np.dot(seg, seg), 1e-9), 0.0, 1.0)
+    if np.linalg.norm(start + t * seg - center) >= clearance or t in (0.0, 1.0):
+        return end
+    normal = np.array([-seg[1], seg[0]]) / max(np.linalg.norm(seg), 1e-9)
+    if side is None:
+        side = 1.0 if np.dot(start - center, normal) >= 0 else -1.0
+    return center + side * normal * (clearance + 2.0)
+
+
+class ScriptedExpert:
+    """Waypoint experts with a speed limit and Gaussian action noise (ACT / ibc style)."""
+
+    def __init__(self, task: str, rng: np.random.Generator, speed: float = 40.0, noise: float = 0.3):
+        self.task, self.rng, self.noise = task, rng, noise
+        self.step_len = speed * KD / KP  # the PD lag at a steady `speed` (cm/s): lead by that much
+        self.side = rng.choice([-1.0, 1.0])  # the detour's mode: pass left or right
+
+    def _goto(self, agent: np.ndarray, point: np.ndarray) -> np.ndarray:
+        return agent + _clip_step(point - agent, self.step_len)
+
+    def _push(self, s) -> np.ndarray:
+        agent, puck, goal = s["agent"], s["puck"], s["goal"]
+        u = (goal - puck) / max(np.linalg.norm(goal - puck), 1e-9)
+        reach = AGENT_R + PUCK_R
+        behind = puck - u * (reach + 1.0)
+        along = np.dot(agent - puck, u)
+        lateral = np.linalg.norm(agent - puck - along * u)
+        if along < -reach + 1.0 and lateral < 1.5:  # in place behind the puck: push
+            return self._goto(agent, puck - u * (reach - 1.5) + u * self.step_len)
+        return self._goto(agent, _via(agent, behind, puck, reach + 1.0))
+
+    def act(self, env: ToyEnv) -> np.ndarray:
+        s = env.state()
+        agent = s["agent"]
+        if self.task == "reach":
+            target = self._goto(agent, s["goal"])
+        elif self.task == "detour":
+            target = self._goto(agent, _via(agent, s["goal"], s["aux"], OBSTACLE_R + AGENT_R + 1, self.side))
+        elif self.task == "push" or np.linalg.norm(s["puck"] - s["goal"]) >= PUCK_TOL - 1.0:
+            target = self._push(s)
+        else:  # push-park, puck delivered: go around it to the parking spot
+            target = self._goto(agent, _via(agent, s["aux"], s["puck"], AGENT_R + PUCK_R + 2))
+        target = target + self.rng.normal(0.0, self.noise, 2)
+        return np.clip(target / (SIZE / 2) - 1.0, -1.0, 1.0).astype(np.float32)
+
+
+def run_expert(task: str, seed: int) -> tuple[Episode, bool]:
+    """Roll out the scripted expert on the episode `seed`; returns the episode and its success."""
+    env = make(task)
+    obs, info = env.reset(seed=seed)
+    expert = ScriptedExpert(task, np.random.default_rng([seed, 7]))
+    observations, actions = [], []
+    done = False
+    while not done:
+        action = expert.act(env)
+        observations.append(obs)
+        actions.append(action)
+        obs, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+    return Episode(np.stack(observations), np.stack(actions), seed), info["is_success"]
+
+
+def collect_demos(task: str, n_episodes: int, seed: int = 0) -> list[Episode]:
+    """`n_episodes` successful expert episodes, trying episode seeds seed, seed + 1, ..."""
+    if task not in TASKS:
+        raise ValueError(f"task: expected one of {TASKS}, got {task!r}")
+    if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 1:
+        raise ValueError(f"n_episodes: expected an int >= 1, got {n_episodes!r}")
+    demos, s = [], seed
+    while len(demos) < n_episodes:
+        if s - seed > 3 * n_episodes + 10:
+            raise RuntimeError(f"the {task} expert failed too often ({len(demos)} of {s - seed} kept)")
+        episode, success = run_expert(task, s)
+        if success:
+            demos.append(episode)
+        s += 1
+    return demos
+
+
+def expert_success_rate(task: str, n_episodes: int, seed: int = 0) -> float:
+    """The scripted expert's success rate on episode seeds seed .. seed + n_episodes - 1."""
+    return float(np.mean([run_expert(task, seed + i)[1] for i in range(n_episodes)]))
