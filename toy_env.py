@@ -5,16 +5,16 @@ The paper's evidence (arXiv 2511.19433, section "Simulation Experiments") comes 
 suites, from short to long; `TASKS` mirrors that structure on a table seen from above:
 
 - "reach":     reach a small target and stop on it (tight tolerance): short, precision;
+- "push":      push a block into a goal region: closed-loop contact control;
 - "detour":    reach a goal behind an obstacle that the expert passes left or right at random:
                multimodal demonstrations, where re-deciding every few steps can dither;
-- "push":      push a puck into a goal region: closed-loop contact control;
-- "push-park": push the puck into its goal, then park the agent on a small spot: long and
+- "push-park": push the block into its goal, then park the agent on a small spot: long and
                multi-stage, with a precise ending.
 
 Physics follows PushT (zero gravity, damping 0 so a pushed body stops when no longer pushed, a
 circular agent driven toward commanded target positions by a PD law at 10 Hz), with one change:
 the agent is a dynamic body (PushT's is kinematic), so walls stop it and it cannot squeeze the
-puck through them. Units are centimetres on a 100 x 100 table.
+block through them. Units are centimetres on a 100 x 100 table.
 """
 
 from __future__ import annotations
@@ -25,16 +25,17 @@ import gymnasium as gym
 import numpy as np
 import pymunk
 
-TASKS = ("reach", "detour", "push", "push-park")
-MAX_STEPS = {"reach": 40, "detour": 60, "push": 120, "push-park": 160}
+TASKS = ("reach", "push", "detour", "push-park")
+MAX_STEPS = {"reach": 40, "push": 80, "detour": 60, "push-park": 120}
 
 SIZE = 100.0  # the table is [0, SIZE]^2
-AGENT_R, PUCK_R, OBSTACLE_R = 3.0, 4.0, 10.0
+AGENT_R, BLOCK_HALF, OBSTACLE_R = 3.0, 4.0, 10.0
 KP, KD = 100.0, 20.0  # PD gains, as PushT
 MAX_SPEED = 60.0  # the agent's speed limit, cm/s
 SUBSTEPS, DT = 5, 0.02  # 5 physics substeps of 20 ms: one control step is 0.1 s (10 Hz)
-REACH_TOL, STOP_SPEED, PUCK_TOL = 1.5, 2.0, 4.0
+REACH_TOL, STOP_SPEED, GOAL_TOL = 1.5, 2.0, 8.0
 OBS_DIM, ACT_DIM = 10 + len(TASKS), 2
+AGENT_XY = slice(0, 2)  # where the agent's position sits in the observation (action units)
 
 
 @dataclass
@@ -52,7 +53,7 @@ class Episode:
 
 
 def _agent_velocity(body, gravity, damping, dt):
-    # The agent ignores the space's damping 0 (meant for the puck) and keeps a speed limit.
+    # The agent ignores the space's damping 0 (meant for the block) and keeps a speed limit.
     pymunk.Body.update_velocity(body, gravity, 1.0, dt)
     speed = body.velocity.length
     if speed > MAX_SPEED:
@@ -62,9 +63,10 @@ def _agent_velocity(body, gravity, damping, dt):
 class ToyEnv(gym.Env):
     """One environment class for all tasks; the task is a one-hot in the observation.
 
-    Observation (14,), each in [-1, 1]: agent xy, agent velocity, puck xy, goal xy, aux xy
-    (the reach target's twin, the obstacle, or the parking spot), one-hot task id. Positions are
-    scaled by p / 50 - 1; tasks without a puck report it at the table's centre.
+    Observation (14,), each in [-1, 1]: the agent's position (p / 50 - 1) and velocity, then the
+    block, the goal and the aux point (the reach target's twin, the obstacle, or the parking spot)
+    relative to the agent ((p - agent) / 100), then the one-hot task id. Egocentric offsets are
+    what a small network needs to act on; tasks without a block report it at the table's centre.
     Action (2,) in [-1, 1]: the target position of the agent's PD controller, scaled as the
     observation's positions (target = 50 * (action + 1) cm); actions outside are clipped.
     """
@@ -85,7 +87,7 @@ class ToyEnv(gym.Env):
 
     # -- world -------------------------------------------------------------------------
 
-    def _build(self, agent: np.ndarray, puck: np.ndarray | None) -> None:
+    def _build(self, agent: np.ndarray, block: np.ndarray | None) -> None:
         space = pymunk.Space()
         space.gravity = (0.0, 0.0)
         space.damping = 0.0
@@ -99,15 +101,18 @@ class ToyEnv(gym.Env):
         self.agent.velocity_func = _agent_velocity
         self.agent.position = tuple(agent)
         agent_shape = pymunk.Circle(self.agent, AGENT_R)
-        agent_shape.friction = 0.5
+        agent_shape.friction = 1.0
         space.add(self.agent, agent_shape)
-        self.puck = None
+        self.block = None
         if self.task in ("push", "push-park"):
-            self.puck = pymunk.Body(1.0, pymunk.moment_for_circle(1.0, 0, PUCK_R))
-            self.puck.position = tuple(puck)
-            puck_shape = pymunk.Circle(self.puck, PUCK_R)
-            puck_shape.friction = 0.5
-            space.add(self.puck, puck_shape)
+            # A square block that does not turn (infinite moment): the agent's push on its flat
+            # bottom face moves it straight ahead and friction drags it sideways, so pushing is
+            # stable enough for a policy that replans only every few steps.
+            self.block = pymunk.Body(1.0, float("inf"))
+            self.block.position = tuple(block)
+            block_shape = pymunk.Poly.create_box(self.block, (2 * BLOCK_HALF, 2 * BLOCK_HALF))
+            block_shape.friction = 1.0
+            space.add(self.block, block_shape)
         if self.task == "detour":
             obstacle = pymunk.Circle(space.static_body, OBSTACLE_R, tuple(self.aux))
             obstacle.friction = 0.5
@@ -115,7 +120,7 @@ class ToyEnv(gym.Env):
         self.space = space
 
     def _sample_layout(self, rng: np.random.Generator):
-        """Start positions (agent, puck or None) and the goal and aux points."""
+        """Start positions (agent, block or None) and the goal and aux points."""
         u = lambda lo, hi: rng.uniform(lo, hi, 2)  # noqa: E731
         far = lambda p, q, d: np.linalg.norm(p - q) >= d  # noqa: E731
         while True:
@@ -123,21 +128,27 @@ class ToyEnv(gym.Env):
             if self.task == "reach":
                 goal = u(10, 90)
                 aux = goal.copy()
-                ok = far(agent, goal, 25)
+                ok = far(agent, goal, 15) and not far(agent, goal, 35)
             elif self.task == "detour":
                 agent = np.array([rng.uniform(35, 65), rng.uniform(8, 15)])
                 goal = np.array([rng.uniform(35, 65), rng.uniform(85, 92)])
                 aux = (agent + goal) / 2 + rng.uniform(-3, 3, 2)  # the obstacle, between them
                 ok = True
-            else:
-                puck, goal, aux = u(25, 75), u(15, 85), u(10, 90)
-                ok = far(puck, goal, 20) and far(agent, puck, 12)
-                if self.task == "push-park":  # longer: a farther push, then a drive to park
-                    ok = ok and far(puck, goal, 30) and far(aux, goal, 40) and far(aux, puck, 10)
+            else:  # push up to a goal near the top; the agent starts behind the block, give or take
+                goal = np.array([rng.uniform(35, 65), rng.uniform(75, 85)])
+                angle = rng.uniform(-np.pi / 6, np.pi / 6)
+                block = goal - rng.uniform(15, 30) * np.array([np.sin(angle), np.cos(angle)])
+                aux = u(10, 90)
+                away = (block - goal) / max(np.linalg.norm(block - goal), 1e-9)
+                side = np.array([-away[1], away[0]])
+                agent = block + away * rng.uniform(10, 20) + side * rng.uniform(-3, 3)
+                ok = True
+                if self.task == "push-park":  # longer: a push, then a drive to a far parking spot
+                    ok = far(aux, goal, 45) and far(aux, block, 10)
             if ok:
                 break
         self.goal, self.aux = goal, aux
-        return agent, (puck if self.task in ("push", "push-park") else None)
+        return agent, (block if self.task in ("push", "push-park") else None)
 
     # -- gymnasium API -----------------------------------------------------------------
 
@@ -172,29 +183,30 @@ class ToyEnv(gym.Env):
         """The true state in cm (what the scripted expert reads)."""
         s = {"agent": np.array(self.agent.position), "agent_vel": np.array(self.agent.velocity),
              "goal": self.goal, "aux": self.aux}
-        s["puck"] = np.array(self.puck.position) if self.puck is not None else np.full(2, SIZE / 2)
+        s["block"] = np.array(self.block.position) if self.block is not None else np.full(2, SIZE / 2)
         return s
 
     def _obs(self) -> np.ndarray:
         s = self.state()
-        pos = lambda p: np.clip(p / (SIZE / 2) - 1.0, -1.0, 1.0)  # noqa: E731
+        agent = s["agent"]
+        rel = lambda p: np.clip((p - agent) / SIZE, -1.0, 1.0)  # noqa: E731
         onehot = np.eye(len(TASKS))[self.task_id]
-        return np.concatenate([pos(s["agent"]), np.clip(s["agent_vel"] / MAX_SPEED, -1, 1),
-                               pos(s["puck"]), pos(s["goal"]), pos(s["aux"]), onehot]).astype(np.float32)
+        return np.concatenate([np.clip(agent / (SIZE / 2) - 1.0, -1, 1), np.clip(s["agent_vel"] / MAX_SPEED, -1, 1),
+                               rel(s["block"]), rel(s["goal"]), rel(s["aux"]), onehot]).astype(np.float32)
 
     def _info(self) -> dict:
         s = self.state()
         parked = lambda p: (np.linalg.norm(s["agent"] - p) < REACH_TOL  # noqa: E731
                             and np.linalg.norm(s["agent_vel"]) < STOP_SPEED)
-        puck_in = np.linalg.norm(s["puck"] - s["goal"]) < PUCK_TOL
+        block_in = np.linalg.norm(s["block"] - s["goal"]) < GOAL_TOL
         if self.task == "reach":
             success = parked(s["goal"])
         elif self.task == "detour":
             success = np.linalg.norm(s["agent"] - s["goal"]) < 2 * REACH_TOL
         elif self.task == "push":
-            success = puck_in
+            success = block_in
         else:
-            success = puck_in and parked(s["aux"])
+            success = block_in and parked(s["aux"])
         return {"is_success": bool(success), "task": self.task}
 
     def render(self):
@@ -205,17 +217,18 @@ class ToyEnv(gym.Env):
         img = np.full((px, px, 3), 245, np.uint8)
         s = self.state()
 
-        def disc(center, radius, color):
+        def disc(center, radius, color, square=False):
             cx, cy = center * px / SIZE
-            img[(xx - cx) ** 2 + (yy - (px - cy)) ** 2 <= (radius * px / SIZE) ** 2] = color
+            dx, dy, r = np.abs(xx - cx), np.abs(yy - (px - cy)), radius * px / SIZE
+            img[np.maximum(dx, dy) <= r if square else dx**2 + dy**2 <= r**2] = color
 
-        disc(s["goal"], PUCK_TOL if self.puck is not None else 2 * REACH_TOL, (150, 220, 150))
+        disc(s["goal"], GOAL_TOL if self.block is not None else 2 * REACH_TOL, (150, 220, 150))
         if self.task == "detour":
             disc(s["aux"], OBSTACLE_R, (90, 90, 90))
         if self.task == "push-park":
             disc(s["aux"], 2 * REACH_TOL, (150, 180, 240))
-        if self.puck is not None:
-            disc(s["puck"], PUCK_R, (220, 140, 60))
+        if self.block is not None:
+            disc(s["block"], BLOCK_HALF, (220, 140, 60), square=True)
         disc(s["agent"], AGENT_R, (60, 90, 200))
         return img
 
@@ -260,15 +273,18 @@ class ScriptedExpert:
         return agent + _clip_step(point - agent, self.step_len)
 
     def _push(self, s) -> np.ndarray:
-        agent, puck, goal = s["agent"], s["puck"], s["goal"]
-        u = (goal - puck) / max(np.linalg.norm(goal - puck), 1e-9)
-        reach = AGENT_R + PUCK_R
-        behind = puck - u * (reach + 1.0)
-        along = np.dot(agent - puck, u)
-        lateral = np.linalg.norm(agent - puck - along * u)
-        if along < -reach + 1.0 and lateral < 1.5:  # in place behind the puck: push
-            return self._goto(agent, puck - u * (reach - 1.5) + u * self.step_len)
-        return self._goto(agent, _via(agent, behind, puck, reach + 1.0))
+        agent, block, goal = s["agent"], s["block"], s["goal"]
+        u = (goal - block) / max(np.linalg.norm(goal - block), 1e-9)
+        reach = AGENT_R + BLOCK_HALF / max(abs(u[1]), 0.7)  # centre to bottom face along u, + agent
+        behind = block - u * (reach + 1.0)
+        along = np.dot(agent - block, u)
+        lateral = np.linalg.norm(agent - block - along * u)
+        if along > -reach + 1.0:  # beside or in front of the block: go around it to `behind`
+            return self._goto(agent, _via(agent, behind, block, AGENT_R + 1.5 * BLOCK_HALF))
+        # Behind it: blend smoothly from lining up (far off the line) to pushing (on the line).
+        w = np.clip(1.0 - lateral / 4.0, 0.0, 1.0)
+        push = block - u * (reach - 1.5) + u * self.step_len
+        return self._goto(agent, w * push + (1 - w) * behind)
 
     def act(self, env: ToyEnv) -> np.ndarray:
         s = env.state()
@@ -277,10 +293,10 @@ class ScriptedExpert:
             target = self._goto(agent, s["goal"])
         elif self.task == "detour":
             target = self._goto(agent, _via(agent, s["goal"], s["aux"], OBSTACLE_R + AGENT_R + 1, self.side))
-        elif self.task == "push" or np.linalg.norm(s["puck"] - s["goal"]) >= PUCK_TOL - 1.0:
+        elif self.task == "push" or np.linalg.norm(s["block"] - s["goal"]) >= GOAL_TOL / 2:
             target = self._push(s)
-        else:  # push-park, puck delivered: go around it to the parking spot
-            target = self._goto(agent, _via(agent, s["aux"], s["puck"], AGENT_R + PUCK_R + 2))
+        else:  # push-park, block delivered: go around it to the parking spot
+            target = self._goto(agent, _via(agent, s["aux"], s["block"], AGENT_R + 1.5 * BLOCK_HALF + 2))
         target = target + self.rng.normal(0.0, self.noise, 2)
         return np.clip(target / (SIZE / 2) - 1.0, -1.0, 1.0).astype(np.float32)
 

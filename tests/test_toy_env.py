@@ -35,9 +35,9 @@ def test_same_seed_gives_bit_identical_demonstrations(task):
 def test_detour_demonstrations_pass_the_obstacle_on_both_sides():
     sides = []
     for ep in te.collect_demos("detour", 40):
-        obstacle = ep.observations[0, 8:10]
-        at_obstacle = np.argmin(np.abs(ep.observations[:, 1] - obstacle[1]))
-        sides.append(ep.observations[at_obstacle, 0] > obstacle[0])
+        offset = ep.observations[:, 8:10]  # the obstacle relative to the agent
+        at_obstacle = np.argmin(np.abs(offset[:, 1]))
+        sides.append(offset[at_obstacle, 0] < 0)
     assert 0.25 < np.mean(sides) < 0.75, "the expert should choose left and right about equally"
 
 
@@ -88,7 +88,7 @@ def test_random_and_extreme_actions_keep_bodies_finite_and_inside_the_walls(task
         obs, *_ = env.step(np.array(action))
         assert np.isfinite(obs).all() and env.observation_space.contains(obs)
         s = env.state()
-        for name, r in (("agent", te.AGENT_R), ("puck", te.PUCK_R)):
+        for name, r in (("agent", te.AGENT_R), ("block", te.BLOCK_HALF)):
             assert (s[name] >= r).all() and (s[name] <= te.SIZE - r).all(), (name, s[name])
 
 

@@ -1,0 +1,102 @@
+"""Closed-loop evaluation: all episodes of a task stepped in lockstep, one policy call per replan.
+
+Reading order: after `policy.py` and `toy_env.py`; `train_toy.py` calls it. Implements the
+paper's evaluation protocol (arXiv 2511.19433, section "Experimental Setup": execute the first
+5 actions of each chunk) and its dynamic inference (Algorithm 1, section "Dynamic Inference via
+Horizon Consensus"), where each episode executes its own consensus prefix K_exec.
+
+Shapes: B episodes, N horizons, H chunk length, D action dim.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import Tensor
+
+import toy_env
+from consensus import consensus_length
+from policy import MoHPolicy, Prediction
+
+
+class NormalizedPolicy:
+    """A trained policy plus the data statistics it was trained with (saved beside it).
+
+    Takes raw observations (B, obs_dim) and returns chunks in the environment's action units.
+    The policy predicts chunks relative to the agent's position at the chunk's start (delta
+    actions, as openpi does on LIBERO): near a target the numbers to get right are small, which
+    a small network learns far more precisely than absolute positions on the whole table.
+    Disagreement is left in normalized action units (Algorithm 1 only uses its ratios).
+    """
+
+    def __init__(self, policy: MoHPolicy, stats: dict[str, Tensor]):
+        self.policy, self.stats = policy.eval(), stats
+        self.horizons = policy.horizons
+
+    def __call__(self, obs: np.ndarray, noise: Tensor | None = None) -> Prediction:
+        s = self.stats
+        x = (torch.as_tensor(obs, dtype=torch.float32) - s["obs_mean"]) / s["obs_std"]
+        pred = self.policy.predict(x, noise=noise)
+        origin = torch.as_tensor(obs[:, toy_env.AGENT_XY], dtype=torch.float32)  # (B, D)
+        fused = pred.fused * s["act_std"] + s["act_mean"] + origin[:, None]
+        per_h = pred.per_horizon * s["act_std"] + s["act_mean"] + origin[:, None, None]
+        return pred._replace(fused=fused, per_horizon=per_h)
+
+
+@dataclass
+class Rollouts:
+    """The outcome of one policy on one task."""
+
+    success: np.ndarray  # (B,) bool, one per episode seed
+    executed: list[int] = field(default_factory=list)  # K_exec of every predicted chunk
+    alpha_mean: np.ndarray | None = None  # (N, H) mean gate weights over all predictions
+    trace: list[dict] = field(default_factory=list)  # episode 0: one entry per replanning step
+
+    @property
+    def throughput(self) -> float:
+        """Mean number of actions executed per predicted chunk (the paper's throughput)."""
+        return float(np.mean(self.executed)) if self.executed else 0.0
+
+
+def evaluate(policy: NormalizedPolicy, task: str, seeds: list[int], n_exec: int = 5,
+             dynamic: dict | None = None, noise_seed: int = 0) -> Rollouts:
+    """Roll out `policy` on the episode `seeds` of `task` in lockstep.
+
+    Fixed execution runs the first `n_exec` actions of each chunk; `dynamic={"r": .., "n": ..,
+    "m": ..}` runs Algorithm 1's prefix instead. Each call draws noise for every episode, so an
+    episode's noise does not depend on which other episodes are still running.
+    """
+    hs = policy.horizons
+    H, D = hs[-1], toy_env.ACT_DIM
+    envs = [toy_env.make(task) for _ in seeds]
+    obs = np.stack([env.reset(seed=int(s))[0] for env, s in zip(envs, seeds)])
+    active = np.ones(len(seeds), bool)
+    out = Rollouts(success=np.zeros(len(seeds), bool))
+    alpha_sum, calls = torch.zeros(len(hs), H), 0
+    gen = torch.Generator().manual_seed(noise_seed)
+    while active.any():
+        idx = np.flatnonzero(active)
+        noise = torch.randn(len(seeds), H, D, generator=gen)[idx]
+        pred = policy(obs[idx], noise)
+        if dynamic is None:
+            k_exec = torch.full((len(idx),), min(n_exec, H), dtype=torch.long)
+        else:
+            k_exec = consensus_length(pred.disagreement, hs, **dynamic)  # Alg. 1
+        alpha_sum += pred.alpha.sum(0)
+        calls += len(idx)
+        out.executed.extend(k_exec.tolist())
+        if active[0]:
+            out.trace.append({"agent": obs[0, :2].tolist(), "k_exec": int(k_exec[0]),
+                              "disagreement": pred.disagreement[0].tolist(),
+                              "chunk": pred.fused[0].tolist()})
+        chunks = pred.fused.numpy()
+        for j, i in enumerate(idx):
+            for k in range(int(k_exec[j])):
+                obs[i], _, terminated, truncated, info = envs[i].step(chunks[j, k])
+                if terminated or truncated:
+                    active[i], out.success[i] = False, info["is_success"]
+                    break
+    out.alpha_mean = (alpha_sum / max(calls, 1)).numpy()
+    return out

@@ -1,0 +1,138 @@
+"""Spec of `train_toy.py`: the paper's evaluation protocol end to end (section "Experimental
+Setup"), on the toy tasks: a quick run through every code path, its results schema,
+reproducibility, and checkpoints that are never half-written nor silently reused."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import report
+import toy_env
+import train_toy as tt
+from policy import PolicyConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("quick")
+    proc = subprocess.run([sys.executable, "train_toy.py", "--quick", "--out", str(out)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return out, proc.stdout
+
+
+def test_quick_run_writes_results_matching_the_schema(quick_run):
+    out, stdout = quick_run
+    res = json.loads((out / "results.json").read_text())
+    assert {"config", "tasks", "expert_success", "wall_seconds", "runs"} <= set(res)
+    assert res["tasks"] == list(toy_env.TASKS) and set(res["expert_success"]) == set(toy_env.TASKS)
+    names = {r["name"] for r in res["runs"]}
+    assert {"H=10", "H=20", "H=30", "MoH{10,20,30}", "MoH{3..30}"} <= names
+    for r in res["runs"]:
+        assert r["objective"] == "flow" and r["execution"] in ("fixed", "dynamic")
+        assert set(r["success"]) == set(toy_env.TASKS) and all(0 <= v <= 1 for v in r["success"].values())
+        assert r["avg_success"] == pytest.approx(np.mean(list(r["success"].values())))
+        assert isinstance(r["seed"], int) and r["episodes_per_task"] == res["config"]["episodes_per_task"]
+        if r["execution"] == "fixed":
+            assert r["r"] is None and r["throughput"] == r["n_exec"]
+        else:
+            assert r["r"] > 0 and r["horizons"] == list(range(3, 31, 3)) and 5 <= r["throughput"] <= 30
+    assert sum(r["execution"] == "dynamic" for r in res["runs"]) == len(res["config"]["dynamic_r"])
+    for name in ("results.md", "fig_horizons.png", "fig_dynamic.png", "fig_gate_weights.png"):
+        assert (out / name).stat().st_size > 0, name
+    assert len(list((out / "checkpoints").glob("*.pt"))) == 5
+    assert not list(out.rglob("*.tmp")), "no temporary file may be left behind"
+    assert stdout.startswith("config {") and "| policy |" in stdout and "scripted expert" in stdout
+
+
+def test_rerun_reuses_matching_checkpoints_and_reproduces_the_numbers(quick_run, capsys):
+    out, _ = quick_run
+    first = json.loads((out / "results.json").read_text())
+    again = tt.main(["--quick", "--out", str(out)])
+    assert "cached=False" not in capsys.readouterr().out
+    assert again["runs"] == first["runs"] and again["expert_success"] == first["expert_success"]
+
+
+def tiny_setup(seed=0):
+    cfg = tt.Config(out="unused", ckpt_dir="unused", **{**tt.QUICK, "train_steps": 5})
+    demos = toy_env.collect_demos("reach", 2) + toy_env.collect_demos("push", 2)
+    obs, chunks = tt.build_dataset(demos, 6)
+    pcfg = PolicyConfig(obs_dim=toy_env.OBS_DIM, act_dim=toy_env.ACT_DIM, horizons=(3, 6), width=16,
+                        depth=1, heads=2)
+    return cfg, pcfg, obs, chunks, tt.data_stats(obs, chunks)
+
+
+def test_training_the_same_config_twice_gives_identical_weights():
+    cfg, pcfg, obs, chunks, _ = tiny_setup()
+    a = tt.train_policy(pcfg, obs, chunks, cfg, seed=3, name="a").state_dict()
+    b = tt.train_policy(pcfg, obs, chunks, cfg, seed=3, name="b").state_dict()
+    c = tt.train_policy(pcfg, obs, chunks, cfg, seed=4, name="c").state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not all(torch.equal(a[k], c[k]) for k in a)
+
+
+def test_a_mismatched_checkpoint_is_refused_naming_what_differs(tmp_path):
+    cfg, pcfg, obs, chunks, stats = tiny_setup()
+    policy = tt.train_policy(pcfg, obs, chunks, cfg, seed=0, name="x")
+    path = tmp_path / "x.pt"
+    tt.save_checkpoint(path, tt.train_key(pcfg, cfg, 0), policy, stats)
+    loaded, _ = tt.load_checkpoint(path, tt.train_key(pcfg, cfg, 0))
+    assert all(torch.equal(v, policy.state_dict()[k]) for k, v in loaded.state_dict().items())
+    cfg.train_steps = 7
+    with pytest.raises(tt.CheckpointError, match="train_steps"):
+        tt.load_checkpoint(path, tt.train_key(pcfg, cfg, 0))
+
+
+def test_a_corrupted_checkpoint_is_refused_with_a_clear_message(tmp_path):
+    cfg, pcfg, *_ = tiny_setup()
+    path = tmp_path / "bad.pt"
+    path.write_bytes(b"not a checkpoint")
+    with pytest.raises(tt.CheckpointError, match="cannot read checkpoint"):
+        tt.load_checkpoint(path, tt.train_key(pcfg, cfg, 0))
+
+
+def test_an_interrupted_write_leaves_no_file(tmp_path):
+    def interrupted(tmp):
+        Path(tmp).write_text("half")
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        report.atomic_write(tmp_path / "results.json", interrupted)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_chunks_past_the_episode_end_repeat_the_last_action_relative_to_the_start():
+    ep = toy_env.collect_demos("reach", 1)[0]
+    obs, chunks = tt.build_dataset([ep], 30)
+    T = len(ep.actions)
+    assert obs.shape == (T, toy_env.OBS_DIM) and chunks.shape == (T, 30, toy_env.ACT_DIM)
+    last = torch.from_numpy(ep.actions[-1] - ep.observations[-1, :2])
+    torch.testing.assert_close(chunks[-1], last.expand(30, -1))
+    torch.testing.assert_close(chunks[0, 1], torch.from_numpy(ep.actions[1] - ep.observations[0, :2]))
+
+
+@pytest.mark.parametrize("args, message", [(["--train-steps", "-1"], "--train-steps"),
+                                           (["--objective", "ppo"], "--objective"),
+                                           (["--seeds", "1", "1"], "--seeds")])
+def test_a_bad_flag_value_gives_a_one_line_error(args, message):
+    proc = subprocess.run([sys.executable, "train_toy.py", *args], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 2 and message in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+
+
+def test_an_unknown_flag_is_an_error():
+    with pytest.raises(SystemExit):
+        tt.parse_config(["--trian-steps", "5"])
+
+
+def test_quick_overrides_defaults_but_not_explicit_flags():
+    cfg = tt.parse_config(["--quick", "--train-steps", "3"])
+    assert cfg.train_steps == 3 and cfg.width == tt.QUICK["width"]
+    assert tt.parse_config([]).width == tt.Config.width

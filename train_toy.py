@@ -1,0 +1,384 @@
+"""Train single-horizon baselines and MoH on the toy tasks, evaluate them, print the paper's tables.
+
+Reading order: the script that puts everything together, read after the method files and
+`toy_env.py`. It reproduces, on a problem two CPU cores solve in minutes, the paper's Table 1
+shape (arXiv 2511.19433, section "Comparisons with Related Work"), its single-horizon trade-off
+(Fig. 1, Table horizon_study) and its dynamic-inference figure (section "Effect of Dynamic
+Inference"):
+
+    config -> demonstrations -> dataset of chunks -> training -> evaluation -> report
+
+    python train_toy.py            # the default run (flow matching), about 10 minutes
+    python train_toy.py --quick    # a smoke run through every code path, seconds
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import report
+import toy_env
+from moh import horizons_from_stride
+from policy import MoHPolicy, PolicyConfig
+from rollout import NormalizedPolicy, evaluate
+
+# ---------------------------------------------------------------------------------------
+# Configuration
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class Config:
+    out: str = ""
+    """Output folder (default: runs/<timestamp>)."""
+    ckpt_dir: str = ""
+    """Checkpoint folder (default: <out>/checkpoints); a rerun reuses checkpoints whose config matches."""
+    objective: str = "flow"
+    """"flow" (flow matching) or "regression" (pi_reg, one-step L1)."""
+    seeds: list[int] = field(default_factory=lambda: [0])
+    """Training seeds; several give mean +- std over seeds."""
+    quick: bool = False
+    """Smoke run: tiny model, few steps and episodes, every code path of the default run."""
+    demos_per_task: int = 200
+    """Successful expert demonstrations per task (episode seeds 0, 1, ...)."""
+    episodes_per_task: int = 100
+    """Evaluation episodes per task, the same seeds for every policy."""
+    eval_seed: int = 100_000
+    """First evaluation episode seed (far from the demonstration seeds)."""
+    width: int = 32
+    """Transformer width W."""
+    depth: int = 2
+    """Transformer blocks."""
+    heads: int = 4
+    """Attention heads."""
+    context_tokens: int = 2
+    """Tokens the observation is encoded into."""
+    train_steps: int = 2000
+    """Optimizer steps per policy."""
+    batch_size: int = 64
+    """Chunks per optimizer step."""
+    lr: float = 3e-3
+    """Peak learning rate (AdamW, betas 0.9/0.95, as the authors)."""
+    min_lr: float = 1e-5
+    """Final learning rate of the cosine schedule."""
+    warmup_steps: int = 100
+    """Linear warm-up steps."""
+    weight_decay: float = 1e-4
+    """AdamW weight decay."""
+    grad_clip: float = 1.0
+    """Gradient-norm clip, as the authors."""
+    n_exec: int = 5
+    """Actions executed per chunk with fixed execution (the paper's 5)."""
+    dynamic_r: list[float] = field(default_factory=lambda: [1.0, 1.1, 1.2, 1.4])
+    """Scaling ratios r of dynamic inference (Algorithm 1)."""
+    dynamic_n: int = 5
+    """Algorithm 1's minimum executed steps n."""
+    dynamic_m: int = 5
+    """Algorithm 1's minimum active horizons m."""
+    threads: int = 2
+    """torch threads (the machine has 2 cores)."""
+
+    def __post_init__(self):
+        positive = ["demos_per_task", "episodes_per_task", "width", "depth", "heads", "context_tokens",
+                    "train_steps", "batch_size", "n_exec", "dynamic_n", "dynamic_m", "threads"]
+        for name in positive:
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')}: expected an integer >= 1, got {getattr(self, name)}")
+        for name in ("lr", "min_lr", "grad_clip"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"--{name.replace('_', '-')}: expected a number > 0, got {getattr(self, name)}")
+        if self.objective not in ("flow", "regression"):
+            raise ValueError(f"--objective: expected 'flow' or 'regression', got {self.objective!r}")
+        if not self.seeds or any(s < 0 for s in self.seeds) or len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"--seeds: expected distinct integers >= 0, got {self.seeds}")
+        if not self.dynamic_r or any(not r > 0 for r in self.dynamic_r):
+            raise ValueError(f"--dynamic-r: expected numbers > 0, got {self.dynamic_r}")
+        if self.width % self.heads or self.width % 2:
+            raise ValueError(f"--width: expected an even multiple of --heads={self.heads}, got {self.width}")
+
+
+QUICK = dict(demos_per_task=3, episodes_per_task=3, width=16, depth=1, heads=2, train_steps=12,
+             batch_size=16, warmup_steps=2, dynamic_r=[1.0, 1.4])
+
+# The policies of the default run: (name, horizons), the paper's Fig. 1 and Table 1 settings.
+POLICIES = [("H=10", (10,)), ("H=20", (20,)), ("H=30", (30,)),
+            ("MoH{10,20,30}", (10, 20, 30)), ("MoH{3..30}", horizons_from_stride(30, 3))]
+
+
+def _field_docs(cls) -> dict[str, str]:
+    """The docstring under each dataclass field, for --help."""
+    docs, body = {}, ast.parse(inspect.getsource(cls)).body[0].body
+    for node, nxt in zip(body, body[1:]):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
+            docs[node.target.id] = nxt.value.value
+    return docs
+
+
+def parse_config(argv: list[str] | None = None) -> Config:
+    """Build the CLI from Config; unknown flags are errors; --quick sets QUICK unless overridden."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0], argument_default=argparse.SUPPRESS,
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    docs = _field_docs(Config)
+    for f in dataclasses.fields(Config):
+        flag, default = "--" + f.name.replace("_", "-"), Config.__dataclass_fields__[f.name]
+        value = default.default_factory() if default.default_factory is not dataclasses.MISSING else default.default
+        help_text = f"{docs.get(f.name, '')} (default: {value})"
+        if f.type == "bool":
+            parser.add_argument(flag, action="store_true", help=help_text)
+        elif f.type.startswith("list"):
+            parser.add_argument(flag, nargs="+", type=int if "int" in f.type else float, help=help_text)
+        else:
+            parser.add_argument(flag, type={"int": int, "float": float, "str": str}[f.type], help=help_text)
+    given = vars(parser.parse_args(argv))
+    values = {**(QUICK if given.get("quick") else {}), **given}
+    cfg = Config(**values)
+    if not cfg.out:
+        cfg.out = time.strftime("runs/%Y%m%d-%H%M%S") + ("-quick" if cfg.quick else "")
+    if not cfg.ckpt_dir:
+        cfg.ckpt_dir = str(Path(cfg.out) / "checkpoints")
+    return cfg
+
+
+def log(phase: str, **kv) -> None:
+    """One greppable progress line of key=value pairs."""
+    parts = [f"phase={phase}"] + [f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in kv.items()]
+    print(" ".join(parts), flush=True)
+
+
+# ---------------------------------------------------------------------------------------
+# Data: chunks of length H cut from the demonstrations
+# ---------------------------------------------------------------------------------------
+
+
+def build_dataset(demos: list[toy_env.Episode], H: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Every (observation, next H actions) pair of every episode: obs (M, obs_dim), chunks (M, H, D).
+
+    A chunk that runs past its episode's end is filled with the episode's last action: the
+    actions are target positions, so repeating the last one means "stay where the task ended".
+    Chunks are relative to the agent's position when the chunk starts (see `rollout.py`).
+    """
+    obs, chunks = [], []
+    for ep in demos:
+        T = len(ep.actions)
+        idx = np.minimum(np.arange(T)[:, None] + np.arange(H)[None, :], T - 1)
+        obs.append(ep.observations)
+        chunks.append(ep.actions[idx] - ep.observations[:, None, toy_env.AGENT_XY])
+    return torch.from_numpy(np.concatenate(obs)), torch.from_numpy(np.concatenate(chunks))
+
+
+def data_stats(obs: torch.Tensor, chunks: torch.Tensor) -> dict[str, torch.Tensor]:
+    """z-score statistics (pi0's normalization); saved with every checkpoint."""
+    flat = chunks.reshape(-1, chunks.shape[-1])
+    return {"obs_mean": obs.mean(0), "obs_std": obs.std(0).clamp_min(1e-2),
+            "act_mean": flat.mean(0), "act_std": flat.std(0).clamp_min(1e-2)}
+
+
+# ---------------------------------------------------------------------------------------
+# Training
+# ---------------------------------------------------------------------------------------
+
+
+def lr_at(step: int, cfg: Config) -> float:
+    """Linear warm-up, then cosine decay to min_lr (the authors' schedule)."""
+    if step < cfg.warmup_steps:
+        return cfg.lr * (step + 1) / cfg.warmup_steps
+    frac = (step - cfg.warmup_steps) / max(1, cfg.train_steps - cfg.warmup_steps)
+    return cfg.min_lr + 0.5 * (cfg.lr - cfg.min_lr) * (1 + math.cos(math.pi * frac))
+
+
+def train_policy(pcfg: PolicyConfig, obs: torch.Tensor, chunks: torch.Tensor, cfg: Config, seed: int,
+                 name: str) -> MoHPolicy:
+    """AdamW on L = L_mix + L_ind + 1e-3 L_bal (Eq. 15) over random minibatches of normalized chunks."""
+    torch.manual_seed(seed)
+    policy = MoHPolicy(pcfg)
+    opt = torch.optim.AdamW(policy.parameters(), lr=cfg.lr, betas=(0.9, 0.95), weight_decay=cfg.weight_decay)
+    gen = torch.Generator().manual_seed(seed)
+    H = pcfg.horizons[-1]
+    t0, every = time.perf_counter(), max(1, cfg.train_steps // 5)
+    policy.train()
+    for step in range(cfg.train_steps):
+        for group in opt.param_groups:
+            group["lr"] = lr_at(step, cfg)
+        idx = torch.randint(len(obs), (cfg.batch_size,), generator=gen)
+        loss, terms = policy.loss(obs[idx], chunks[idx, :H], generator=gen)
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"{name}: loss became {loss.item()} at step {step}")
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.grad_clip)
+        opt.step()
+        if (step + 1) % every == 0 or step + 1 == cfg.train_steps:
+            el = time.perf_counter() - t0
+            log("train", run=name, seed=seed, step=f"{step + 1}/{cfg.train_steps}",
+                **{k: v.item() for k, v in terms.items()}, elapsed_s=el,
+                eta_s=el / (step + 1) * (cfg.train_steps - step - 1))
+    return policy.eval()
+
+
+# ---------------------------------------------------------------------------------------
+# Checkpoints: written atomically, loaded with weights_only=True, refused on any mismatch
+# ---------------------------------------------------------------------------------------
+
+
+class CheckpointError(RuntimeError):
+    pass
+
+
+def train_key(pcfg: PolicyConfig, cfg: Config, seed: int) -> dict:
+    """Everything that determines a checkpoint's weights."""
+    fields = ["demos_per_task", "train_steps", "batch_size", "lr", "min_lr", "warmup_steps",
+              "weight_decay", "grad_clip"]
+    return {"policy": pcfg.to_dict(), "seed": seed, **{f: getattr(cfg, f) for f in fields}}
+
+
+def load_checkpoint(path: Path, key: dict) -> tuple[MoHPolicy, dict] | None:
+    """The policy stored at `path` if it was trained with `key`; None if there is no file."""
+    if not path.exists():
+        return None
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+        stored = json.loads(ckpt["key"])
+    except Exception as e:  # a truncated or foreign file
+        raise CheckpointError(f"cannot read checkpoint {path} ({type(e).__name__}); delete it to retrain") from None
+    if stored != key:
+        diff = sorted(k for k in set(stored) | set(key) if stored.get(k) != key.get(k))
+        raise CheckpointError(f"checkpoint {path} was trained with another config (differs in: "
+                              f"{', '.join(diff)}); use another --out/--ckpt-dir or delete it")
+    policy = MoHPolicy(PolicyConfig(**{**key["policy"], "horizons": tuple(key["policy"]["horizons"])}))
+    policy.load_state_dict(ckpt["state_dict"])
+    return policy.eval(), ckpt["stats"]
+
+
+def save_checkpoint(path: Path, key: dict, policy: MoHPolicy, stats: dict) -> None:
+    ckpt = {"key": json.dumps(key, sort_keys=True), "state_dict": policy.state_dict(), "stats": stats}
+    report.atomic_write(path, lambda tmp: torch.save(ckpt, tmp))
+
+
+def get_policy(name: str, horizons, cfg: Config, seed: int, obs, chunks, stats) -> tuple[MoHPolicy, bool]:
+    """Load the matching checkpoint, or train and save one. Returns (policy, was_cached)."""
+    pcfg = PolicyConfig(obs_dim=toy_env.OBS_DIM, act_dim=toy_env.ACT_DIM, horizons=tuple(horizons),
+                        objective=cfg.objective, width=cfg.width, depth=cfg.depth, heads=cfg.heads,
+                        context_tokens=cfg.context_tokens)
+    key = train_key(pcfg, cfg, seed)
+    slug = name.replace("{", "-").replace("}", "").replace(",", "-").replace("..", "to").replace("=", "")
+    path = Path(cfg.ckpt_dir) / f"{cfg.objective}-{slug}-seed{seed}.pt"
+    loaded = load_checkpoint(path, key)
+    if loaded is not None:
+        if any(not torch.equal(loaded[1][k], stats[k]) for k in stats):
+            raise CheckpointError(f"checkpoint {path} was trained on other data statistics; delete it")
+        return loaded[0], True
+    policy = train_policy(pcfg, obs, chunks, cfg, seed, name)
+    save_checkpoint(path, key, policy, stats)
+    return policy, False
+
+
+# ---------------------------------------------------------------------------------------
+# The run
+# ---------------------------------------------------------------------------------------
+
+
+def run_record(name, horizons, cfg: Config, seed, execution, n_exec, r, results) -> dict:
+    success = {t: float(res.success.mean()) for t, res in results.items()}
+    return {"name": name, "objective": cfg.objective, "horizons": list(horizons), "execution": execution,
+            "n_exec": n_exec, "r": r, "seed": seed, "episodes_per_task": cfg.episodes_per_task,
+            "success": success, "avg_success": float(np.mean(list(success.values()))),
+            "throughput": float(np.mean([res.throughput for res in results.values()]))}
+
+
+def main(argv: list[str] | None = None) -> dict:
+    try:
+        cfg = parse_config(argv)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+    torch.set_num_threads(cfg.threads)
+    t_start = time.perf_counter()
+    print("config " + json.dumps(dataclasses.asdict(cfg)), flush=True)
+    tasks = list(toy_env.TASKS)
+    eval_seeds = list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task))
+
+    # -- demonstrations and the dataset --
+    t0 = time.perf_counter()
+    demos = []
+    for i, task in enumerate(tasks):
+        demos += toy_env.collect_demos(task, cfg.demos_per_task, seed=0)
+        el = time.perf_counter() - t0
+        log("demos", task=task, episodes=cfg.demos_per_task, elapsed_s=el, eta_s=el / (i + 1) * (len(tasks) - i - 1))
+    H_max = max(h[-1] for _, h in POLICIES)
+    obs, chunks = build_dataset(demos, H_max)
+    stats = data_stats(obs, chunks)
+    obs_n = (obs - stats["obs_mean"]) / stats["obs_std"]
+    chunks_n = (chunks - stats["act_mean"]) / stats["act_std"]
+    log("data", samples=len(obs), chunk=H_max, fill="last-action")
+    expert = {t: toy_env.expert_success_rate(t, cfg.episodes_per_task, cfg.eval_seed) for t in tasks}
+    log("expert", **{f"success/{t}": v for t, v in expert.items()})
+
+    # -- training and evaluation of every policy --
+    runs, alphas = [], {}
+    jobs = [(seed, name, hs) for seed in cfg.seeds for name, hs in POLICIES]
+    t_jobs = time.perf_counter()
+    for j, (seed, name, hs) in enumerate(jobs):
+        policy, cached = get_policy(name, hs, cfg, seed, obs_n, chunks_n, stats)
+        wrapped = NormalizedPolicy(policy, stats)
+        settings = [("fixed", cfg.n_exec, None)]
+        if name == "MoH{3..30}":
+            settings += [("dynamic", cfg.dynamic_n, r) for r in cfg.dynamic_r]
+        for execution, n_exec, r in settings:
+            dyn = None if r is None else {"r": r, "n": cfg.dynamic_n, "m": cfg.dynamic_m}
+            results = {t: evaluate(wrapped, t, eval_seeds, n_exec=n_exec, dynamic=dyn, noise_seed=seed)
+                       for t in tasks}
+            label = name if execution == "fixed" else f"{name} dynamic r={r}"
+            runs.append(run_record(label, hs, cfg, seed, execution, n_exec, r, results))
+            if execution == "fixed" and len(hs) > 1 and seed == cfg.seeds[0]:
+                alphas[name] = {t: res.alpha_mean for t, res in results.items()}
+            el = time.perf_counter() - t_jobs
+            log("eval", run=label, seed=seed, cached=cached, avg_success=runs[-1]["avg_success"],
+                throughput=runs[-1]["throughput"], elapsed_s=el, eta_s=el / (j + 1) * (len(jobs) - j - 1))
+
+    # -- report --
+    out = Path(cfg.out)
+    result = {"config": dataclasses.asdict(cfg), "tasks": tasks, "expert_success": expert,
+              "wall_seconds": time.perf_counter() - t_start, "runs": runs}
+    fixed = [r for r in runs if r["execution"] == "fixed"]
+    dynamic = [r for r in runs if r["execution"] == "dynamic" or r["name"] == "MoH{3..30}"]
+    md = (f"## Success rates ({cfg.objective}, fixed execution of {cfg.n_exec} actions, "
+          f"{cfg.episodes_per_task} episodes per task, seeds {cfg.seeds})\n\n"
+          f"{report.success_table(fixed, tasks)}\n\n"
+          f"## Dynamic inference (MoH{{3..30}}, Algorithm 1 with n={cfg.dynamic_n}, m={cfg.dynamic_m})\n\n"
+          f"{report.success_table(dynamic, tasks)}\n\n"
+          f"## Scripted experts (the same episode seeds)\n\n{report.expert_table(expert, cfg.episodes_per_task)}\n\n"
+          f"wall time: {result['wall_seconds']:.0f} s\n")
+    print("\n" + md, flush=True)
+    report.write_text(out / "results.md", md)
+    report.horizon_figure(fixed, tasks, out / "fig_horizons.png")
+    report.dynamic_figure(dynamic, out / "fig_dynamic.png")
+    if "MoH{3..30}" in alphas:
+        report.gate_figure(alphas["MoH{3..30}"], list(POLICIES[-1][1]), out / "fig_gate_weights.png")
+    result["wall_seconds"] = time.perf_counter() - t_start
+    report.write_json(out / "results.json", result)
+    log("done", out=str(out), wall_s=result["wall_seconds"])
+    return result
+
+
+if __name__ == "__main__":
+    try:
+        main()
+    except (CheckpointError, FloatingPointError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(1) from None
+    except KeyboardInterrupt:
+        print("interrupted: no file was left half-written; rerun with the same --out to reuse checkpoints",
+              file=sys.stderr)
+        raise SystemExit(130) from None
