@@ -27,6 +27,7 @@ def atomic_write(path: str | Path, write) -> None:
     os.close(fd)
     try:
         write(tmp)
+        os.chmod(tmp, 0o644)  # mkstemp creates 0600; outputs are ordinary readable files
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
@@ -170,15 +171,43 @@ def dynamic_figure(runs: list[dict], path) -> None:
 
 
 def gate_figure(alpha: dict[str, np.ndarray], horizons: list[int], path) -> None:
-    """Mean gate weight per horizon (rows) and chunk step (columns), one panel per task."""
+    """Mean gate weight per horizon (rows) and chunk step (columns), one panel per task, shown
+    relative to uniform fusion (alpha * |H_k|: 1 = uniform, above 1 = favoured)."""
     plt = _plt()
     tasks = list(alpha)
     fig, axes = plt.subplots(1, len(tasks), figsize=(3.4 * len(tasks), 2.8))
     for ax, task in zip(np.atleast_1d(axes), tasks):
-        im = ax.imshow(np.ma.masked_equal(alpha[task], 0.0), aspect="auto", cmap="viridis", vmin=0)
+        a = np.asarray(alpha[task])
+        rel = a * (a > 0).sum(axis=0, keepdims=True)
+        im = ax.imshow(np.ma.masked_equal(rel, 0.0), aspect="auto", cmap="coolwarm", vmin=0.5, vmax=1.5)
         ax.set_yticks(range(len(horizons)), [str(h) for h in horizons], fontsize=6)
         ax.set_title(task)
         ax.set_xlabel("chunk step k")
     np.atleast_1d(axes)[0].set_ylabel("horizon h")
-    fig.colorbar(im, ax=axes, fraction=0.02)
+    fig.colorbar(im, ax=axes, fraction=0.02, label="weight / uniform weight")
     _save(fig, path)
+
+
+# ---------------------------------------------------------------------------------------
+# README: paste a run's output verbatim between markers, so that no table is retyped
+# ---------------------------------------------------------------------------------------
+
+
+def paste_into_readme(readme: str | Path, marker: str, text: str) -> None:
+    """Replace what stands between `<!-- marker:start -->` and `<!-- marker:end -->`."""
+    path = Path(readme)
+    doc = path.read_text()
+    start, end = f"<!-- {marker}:start -->", f"<!-- {marker}:end -->"
+    if start not in doc or end not in doc:
+        raise ValueError(f"marker: {marker!r} has no start/end comments in {path}")
+    head, rest = doc.split(start, 1)
+    _, tail = rest.split(end, 1)
+    write_text(path, f"{head}{start}\n{text.strip()}\n{end}{tail}")
+
+
+if __name__ == "__main__":
+    import sys
+
+    if len(sys.argv) != 3:
+        raise SystemExit("usage: python report.py MARKER FILE  (pastes FILE into README.md between the markers)")
+    paste_into_readme("README.md", sys.argv[1], Path(sys.argv[2]).read_text())

@@ -326,11 +326,12 @@ def main(argv: list[str] | None = None) -> dict:
     log("expert", **{f"success/{t}": v for t, v in expert.items()})
 
     # -- training and evaluation of every policy --
-    runs, alphas = [], {}
+    runs, alphas, n_cached = [], {}, 0
     jobs = [(seed, name, hs) for seed in cfg.seeds for name, hs in POLICIES]
     t_jobs = time.perf_counter()
     for j, (seed, name, hs) in enumerate(jobs):
         policy, cached = get_policy(name, hs, cfg, seed, obs_n, chunks_n, stats)
+        n_cached += cached
         wrapped = NormalizedPolicy(policy, stats)
         settings = [("fixed", cfg.n_exec, None)]
         if name == "MoH{3..30}":
@@ -342,7 +343,7 @@ def main(argv: list[str] | None = None) -> dict:
             label = name if execution == "fixed" else f"{name} dynamic r={r}"
             runs.append(run_record(label, hs, cfg, seed, execution, n_exec, r, results))
             if execution == "fixed" and len(hs) > 1 and seed == cfg.seeds[0]:
-                alphas[name] = {t: res.alpha_mean for t, res in results.items()}
+                alphas[name] = {t: res.alpha_mean.round(5).tolist() for t, res in results.items()}
             el = time.perf_counter() - t_jobs
             log("eval", run=label, seed=seed, cached=cached, avg_success=runs[-1]["avg_success"],
                 throughput=runs[-1]["throughput"], elapsed_s=el, eta_s=el / (j + 1) * (len(jobs) - j - 1))
@@ -350,7 +351,8 @@ def main(argv: list[str] | None = None) -> dict:
     # -- report --
     out = Path(cfg.out)
     result = {"config": dataclasses.asdict(cfg), "tasks": tasks, "expert_success": expert,
-              "wall_seconds": time.perf_counter() - t_start, "runs": runs}
+              "wall_seconds": time.perf_counter() - t_start, "runs": runs,
+              "gate_weights": alphas, "checkpoints_reused": n_cached}
     fixed = [r for r in runs if r["execution"] == "fixed"]
     dynamic = [r for r in runs if r["execution"] == "dynamic" or r["name"] == "MoH{3..30}"]
     md = (f"## Success rates ({cfg.objective}, fixed execution of {cfg.n_exec} actions, "
@@ -359,7 +361,8 @@ def main(argv: list[str] | None = None) -> dict:
           f"## Dynamic inference (MoH{{3..30}}, Algorithm 1 with n={cfg.dynamic_n}, m={cfg.dynamic_m})\n\n"
           f"{report.success_table(dynamic, tasks)}\n\n"
           f"## Scripted experts (the same episode seeds)\n\n{report.expert_table(expert, cfg.episodes_per_task)}\n\n"
-          f"wall time: {result['wall_seconds']:.0f} s\n")
+          f"wall time: {result['wall_seconds']:.0f} s ({len(jobs) - n_cached} policies trained, "
+          f"{n_cached} loaded from checkpoints)\n")
     print("\n" + md, flush=True)
     report.write_text(out / "results.md", md)
     report.horizon_figure(fixed, tasks, out / "fig_horizons.png")

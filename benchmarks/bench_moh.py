@@ -30,7 +30,7 @@ from train_toy import Config  # noqa: E402
 SINGLE, MOH3, MOH10 = (30,), (10, 20, 30), horizons_from_stride(30, 3)
 
 
-def median_ms(fn, repeats: int, warmup: int = 2) -> float:
+def median_ms(fn, repeats: int, warmup: int = 1) -> float:
     for _ in range(warmup):
         fn()
     times = []
@@ -123,8 +123,9 @@ def main(argv=None) -> dict:
     for objective in ("flow", "regression"):
         tag = "" if objective == "flow" else "_reg"
         for b, name in ((1, "b1"), (cfg.episodes_per_task, "beval")):
-            res[f"infer_ms_{name}_single{tag}"] = latency_ms(SINGLE, objective, b, max(3, R // 3))
-            res[f"infer_ms_{name}_moh10{tag}"] = latency_ms(MOH10, objective, b, max(3, R // 3))
+            reps = R if b == 1 else max(1, R // 3)  # batch 1 is fast and noisy: more repeats
+            res[f"infer_ms_{name}_single{tag}"] = latency_ms(SINGLE, objective, b, reps)
+            res[f"infer_ms_{name}_moh10{tag}"] = latency_ms(MOH10, objective, b, reps)
     res["env_steps_per_s"], res["demos_per_s"] = env_rates(args.env_seconds)
     res["max_abs_diff_padded_packed"] = padded_packed_max_diff()
     s = res["train_ms_single"]

@@ -1,0 +1,20 @@
+"""The benchmark runs (tiny repeats) and its padded and pad-free paths agree; no timing is
+asserted here (timings belong in the benchmark's own output, see README, Performance)."""
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import bench_moh  # noqa: E402
+
+
+def test_benchmark_runs_and_padded_equals_pad_free(capsys):
+    res = bench_moh.main(["--repeats", "1", "--env-seconds", "0.05", "--json"])
+    assert res["token_ratio_moh3"] == 2.0 and res["token_ratio_moh10"] == 5.5
+    assert res["max_abs_diff_padded_packed"] < 1e-5
+    for key in ("train_ms_single", "train_ms_moh3_padded", "train_ms_moh3_packed", "train_ms_moh10_padded",
+                "train_ms_moh10_packed", "infer_ms_b1_single", "infer_ms_b1_moh10", "env_steps_per_s"):
+        assert res[key] > 0, key
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.startswith("{") and '"env_steps_per_s"' in last
