@@ -139,7 +139,8 @@ class GateHead(nn.Module):
 
     def __init__(self, width: int, noise: bool = True):
         super().__init__()
-        self.logit = nn.Linear(width, 1)
+        # No bias: one bias shared by all horizons cancels in the softmax of Eq. (10).
+        self.logit = nn.Linear(width, 1, bias=False)
         self.noise_std = nn.Linear(width, 1) if noise else None
 
     def forward(self, hidden: Tensor) -> Tensor:
@@ -172,19 +173,25 @@ def interval_matrix(horizons) -> tuple[Tensor, Tensor]:
     return steps, active
 
 
-def balance_loss(alpha: Tensor, horizons, eps: float = 1e-10) -> Tensor:
+def balance_loss(alpha: Tensor, horizons, eps: float = 1e-10, reduce_usage=None) -> Tensor:
     """Horizon-utilisation balance loss L_bal, Eq. (12-14): a scalar >= 0.
 
     alpha (B, N, H). For each interval (h_{i-1}, h_i], the usage of each active horizon is its
     weight averaged over the batch and the interval's steps; CV^2 = Var / (Mean^2 + eps) uses the
     unbiased (N_i - 1) variance, as the authors' code does. Intervals with one active horizon are
     skipped and the loss is the mean over the rest (0 for a single horizon).
+
+    `reduce_usage`, if given, maps this batch's usage (N intervals, N horizons) to the usage to
+    use instead: under data parallelism, the mean over all ranks (see `train_toy.py`), so that
+    the "batch" of Eq. (12) is the global batch rather than one rank's shard.
     """
     hs = check_horizons(horizons)
     check_tensor("alpha", alpha, 3)
     _check_alpha_like("alpha", alpha, hs)
     steps, active = (t.to(alpha.device) for t in interval_matrix(hs))
     usage = steps.to(alpha.dtype) @ alpha.mean(dim=0).T  # Eq. (12): (interval i, horizon n)
+    if reduce_usage is not None:
+        usage = reduce_usage(usage)
     n_act = active.sum(dim=1)
     keep = n_act > 1  # I: intervals with |H_i| > 1
     if not keep.any():

@@ -106,7 +106,9 @@ class Block(nn.Module):
         super().__init__()
         self.heads = heads
         self.ln1, self.ln2 = nn.LayerNorm(width), nn.LayerNorm(width)
-        self.qkv = nn.Linear(width, 3 * width)
+        # No bias: a key bias cannot change attention (softmax ignores a shift shared by all keys),
+        # so its gradient is only float noise, which Adam's first steps would amplify.
+        self.qkv = nn.Linear(width, 3 * width, bias=False)
         self.proj = nn.Linear(width, width)
         self.mlp = nn.Sequential(nn.Linear(width, 4 * width), nn.GELU(), nn.Linear(4 * width, width))
 
@@ -171,6 +173,7 @@ class MoHPolicy(nn.Module):
         self.gate = GateHead(W, noise=cfg.gate_noise)
         # For "packed": where packed token p sits in the (N, H) grid.
         self.register_buffer("grid_index", self.mask.flatten().nonzero().squeeze(1), persistent=False)
+        self.reduce_usage = None  # set by a data-parallel trainer for global balance statistics
 
     # -- tokens ------------------------------------------------------------------------
 
@@ -239,11 +242,14 @@ class MoHPolicy(nn.Module):
     # -- training ----------------------------------------------------------------------
 
     def loss(self, obs: Tensor, actions: Tensor, generator: torch.Generator | None = None,
-             execution: str | None = None) -> tuple[Tensor, dict[str, Tensor]]:
+             execution: str | None = None, noise: Tensor | None = None,
+             tau: Tensor | None = None) -> tuple[Tensor, dict[str, Tensor]]:
         """L = L_mix + lambda_ind * L_ind + lambda_bal * L_bal, Eq. (15), and each term by name.
 
         obs (B, obs_dim), actions (B, H, D). Flow: L2 on velocities, the fused *velocity* in
         L_mix; regression: L1 on actions. A single horizon gives L_ind = L_mix (both kept).
+        Flow draws noise (B, H, D) and tau (B,) from `generator` unless they are given (a
+        data-parallel trainer draws them for the global batch and passes each rank its rows).
         """
         cfg = self.config
         check_tensor("actions", actions, 3)
@@ -253,8 +259,10 @@ class MoHPolicy(nn.Module):
                              f"got {tuple(actions.shape)}")
         kvs = self.encode(obs)
         if cfg.objective == "flow":
-            noise = torch.randn(actions.shape, generator=generator).to(actions)
-            tau = sample_tau(B, generator).to(actions)
+            if noise is None:
+                noise = torch.randn(actions.shape, generator=generator).to(actions)
+            if tau is None:
+                tau = sample_tau(B, generator).to(actions)
             tokens = self.flow_tokens(interpolate(noise, actions, tau), tau)  # Eq. (2)
             target, error = target_velocity(noise, actions), lambda e: e.square()  # Eq. (3-4)
         else:
@@ -265,9 +273,11 @@ class MoHPolicy(nn.Module):
         l_mix = error(fused - target).mean()
         l_h = per_horizon_loss(error(per_h - target[:, None]), self.horizons)
         l_ind = l_h.sum()
-        l_bal = balance_loss(alpha, self.horizons)  # Eq. (12-14)
+        l_bal = balance_loss(alpha, self.horizons, reduce_usage=self.reduce_usage)  # Eq. (12-14)
         total = l_mix + cfg.lambda_ind * l_ind + cfg.lambda_bal * l_bal  # Eq. (15)
         return total, {"loss": total, "loss/mix": l_mix, "loss/ind": l_ind, "loss/bal": l_bal}
+
+    forward = loss  # so that DistributedDataParallel, which hooks forward(), wraps the loss
 
     # -- inference ---------------------------------------------------------------------
 

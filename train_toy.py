@@ -10,6 +10,7 @@ Inference"):
 
     python train_toy.py            # the default run (flow matching), about 10 minutes
     python train_toy.py --quick    # a smoke run through every code path, seconds
+    torchrun --standalone --nproc_per_node=2 train_toy.py   # data parallel (see distributed.py)
 """
 
 from __future__ import annotations
@@ -28,8 +29,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+import distributed
 import report
 import toy_env
+from flow import sample_tau
 from moh import horizons_from_stride
 from policy import MoHPolicy, PolicyConfig
 from rollout import NormalizedPolicy, evaluate
@@ -79,6 +82,8 @@ class Config:
     """AdamW weight decay."""
     grad_clip: float = 1.0
     """Gradient-norm clip, as the authors."""
+    balance_stats: str = "global"
+    """Under torchrun: L_bal on usage averaged over all ranks ("global") or per rank ("local")."""
     n_exec: int = 5
     """Actions executed per chunk with fixed execution (the paper's 5)."""
     dynamic_r: list[float] = field(default_factory=lambda: [1.0, 1.1, 1.2, 1.4])
@@ -99,6 +104,8 @@ class Config:
         for name in ("lr", "min_lr", "grad_clip"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"--{name.replace('_', '-')}: expected a number > 0, got {getattr(self, name)}")
+        if self.balance_stats not in ("global", "local"):
+            raise ValueError(f"--balance-stats: expected 'global' or 'local', got {self.balance_stats!r}")
         if self.objective not in ("flow", "regression"):
             raise ValueError(f"--objective: expected 'flow' or 'regression', got {self.objective!r}")
         if not self.seeds or any(s < 0 for s in self.seeds) or len(set(self.seeds)) != len(self.seeds):
@@ -151,8 +158,13 @@ def parse_config(argv: list[str] | None = None) -> Config:
     return cfg
 
 
+WORLD = distributed.World()  # this process's place under torchrun (a world of one otherwise)
+
+
 def log(phase: str, **kv) -> None:
-    """One greppable progress line of key=value pairs."""
+    """One greppable progress line of key=value pairs (rank 0 only)."""
+    if not WORLD.main:
+        return
     parts = [f"phase={phase}"] + [f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in kv.items()]
     print(" ".join(parts), flush=True)
 
@@ -199,20 +211,35 @@ def lr_at(step: int, cfg: Config) -> float:
 
 
 def train_policy(pcfg: PolicyConfig, obs: torch.Tensor, chunks: torch.Tensor, cfg: Config, seed: int,
-                 name: str) -> MoHPolicy:
-    """AdamW on L = L_mix + L_ind + 1e-3 L_bal (Eq. 15) over random minibatches of normalized chunks."""
+                 name: str, world: distributed.World | None = None) -> MoHPolicy:
+    """AdamW on L = L_mix + L_ind + 1e-3 L_bal (Eq. 15) over random minibatches of normalized chunks.
+
+    Every rank draws the same global batch (indices, flow noise and tau) from the seeded
+    generator and trains on its own rows of it, so R ranks take exactly the steps one process
+    takes on the whole batch (gate noise aside: it is drawn per rank).
+    """
+    world = world or WORLD
     torch.manual_seed(seed)
     policy = MoHPolicy(pcfg)
+    model = policy
+    if world.size > 1:
+        if cfg.balance_stats == "global":
+            policy.reduce_usage = distributed.mean_over_ranks
+        model = torch.nn.parallel.DistributedDataParallel(policy, find_unused_parameters=pcfg.fusion == "mean")
     opt = torch.optim.AdamW(policy.parameters(), lr=cfg.lr, betas=(0.9, 0.95), weight_decay=cfg.weight_decay)
     gen = torch.Generator().manual_seed(seed)
-    H = pcfg.horizons[-1]
+    H, rows = pcfg.horizons[-1], world.shard(cfg.batch_size)
     t0, every = time.perf_counter(), max(1, cfg.train_steps // 5)
     policy.train()
     for step in range(cfg.train_steps):
         for group in opt.param_groups:
             group["lr"] = lr_at(step, cfg)
         idx = torch.randint(len(obs), (cfg.batch_size,), generator=gen)
-        loss, terms = policy.loss(obs[idx], chunks[idx, :H], generator=gen)
+        flow = {}
+        if pcfg.objective == "flow":  # drawn here, in the order policy.loss would draw them
+            flow["noise"] = torch.randn((cfg.batch_size, H, pcfg.act_dim), generator=gen)[rows]
+            flow["tau"] = sample_tau(cfg.batch_size, gen)[rows]
+        loss, terms = model(obs[idx[rows]], chunks[idx[rows], :H], **flow)
         if not torch.isfinite(loss):
             raise FloatingPointError(f"{name}: loss became {loss.item()} at step {step}")
         opt.zero_grad(set_to_none=True)
@@ -280,7 +307,9 @@ def get_policy(name: str, horizons, cfg: Config, seed: int, obs, chunks, stats) 
             raise CheckpointError(f"checkpoint {path} was trained on other data statistics; delete it")
         return loaded[0], True
     policy = train_policy(pcfg, obs, chunks, cfg, seed, name)
-    save_checkpoint(path, key, policy, stats)
+    if WORLD.main:
+        save_checkpoint(path, key, policy, stats)
+    WORLD.barrier()
     return policy, False
 
 
@@ -298,14 +327,20 @@ def run_record(name, horizons, cfg: Config, seed, execution, n_exec, r, results)
 
 
 def main(argv: list[str] | None = None) -> dict:
+    global WORLD
     try:
         cfg = parse_config(argv)
+        WORLD = distributed.init_from_env()
+        WORLD.shard(cfg.batch_size)  # the global batch must split evenly over the ranks
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
-    torch.set_num_threads(cfg.threads)
+    torch.set_num_threads(max(1, cfg.threads // WORLD.size))  # the cores are shared by the ranks
     t_start = time.perf_counter()
-    print("config " + json.dumps(dataclasses.asdict(cfg)), flush=True)
+    if WORLD.main:
+        print("config " + json.dumps(dataclasses.asdict(cfg)), flush=True)
+    log("dist", world_size=WORLD.size, rank=WORLD.rank, balance_stats=cfg.balance_stats,
+        threads_per_rank=torch.get_num_threads())
     tasks = list(toy_env.TASKS)
     eval_seeds = list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task))
 
@@ -322,8 +357,9 @@ def main(argv: list[str] | None = None) -> dict:
     obs_n = (obs - stats["obs_mean"]) / stats["obs_std"]
     chunks_n = (chunks - stats["act_mean"]) / stats["act_std"]
     log("data", samples=len(obs), chunk=H_max, fill="last-action")
-    expert = {t: toy_env.expert_success_rate(t, cfg.episodes_per_task, cfg.eval_seed) for t in tasks}
-    log("expert", **{f"success/{t}": v for t, v in expert.items()})
+    if WORLD.main:
+        expert = {t: toy_env.expert_success_rate(t, cfg.episodes_per_task, cfg.eval_seed) for t in tasks}
+        log("expert", **{f"success/{t}": v for t, v in expert.items()})
 
     # -- training and evaluation of every policy --
     runs, alphas, n_cached = [], {}, 0
@@ -332,6 +368,9 @@ def main(argv: list[str] | None = None) -> dict:
     for j, (seed, name, hs) in enumerate(jobs):
         policy, cached = get_policy(name, hs, cfg, seed, obs_n, chunks_n, stats)
         n_cached += cached
+        if not WORLD.main:  # rank 0 alone evaluates; the others wait for it, then train the next
+            WORLD.barrier()
+            continue
         wrapped = NormalizedPolicy(policy, stats)
         settings = [("fixed", cfg.n_exec, None)]
         if name == "MoH{3..30}":
@@ -347,6 +386,10 @@ def main(argv: list[str] | None = None) -> dict:
             el = time.perf_counter() - t_jobs
             log("eval", run=label, seed=seed, cached=cached, avg_success=runs[-1]["avg_success"],
                 throughput=runs[-1]["throughput"], elapsed_s=el, eta_s=el / (j + 1) * (len(jobs) - j - 1))
+        WORLD.barrier()
+    if not WORLD.main:
+        distributed.close(WORLD)
+        return {}
 
     # -- report --
     out = Path(cfg.out)
@@ -372,6 +415,7 @@ def main(argv: list[str] | None = None) -> dict:
     result["wall_seconds"] = time.perf_counter() - t_start
     report.write_json(out / "results.json", result)
     log("done", out=str(out), wall_s=result["wall_seconds"])
+    distributed.close(WORLD)
     return result
 
 

@@ -145,7 +145,6 @@ def test_short_training_lowers_every_loss_term(objective):
     actions = torch.tanh(obs[:, :ACT, None].transpose(1, 2).expand(-1, 6, -1)
                          * torch.linspace(0.5, 1.5, 6)[None, :, None])
     with torch.no_grad():  # skew the gate so that L_bal starts well above 0
-        policy.gate.logit.bias.fill_(0.0)
         policy.gate.logit.weight.normal_(0, 2.0, generator=gen)
 
     def terms():
