@@ -26,7 +26,7 @@ class NormalizedPolicy:
 
     Takes raw observations (B, obs_dim) and returns chunks in the environment's action units.
     The policy predicts chunks relative to the agent's position at the chunk's start (delta
-    actions, as openpi does on LIBERO): near a target the numbers to get right are small, which
+    actions): near a target the numbers to get right are small, which
     a small network learns far more precisely than absolute positions on the whole table.
     Disagreement is left in normalized action units (Algorithm 1 only uses its ratios).
     """
