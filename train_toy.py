@@ -31,7 +31,9 @@ import torch
 
 import distributed
 import report
+import studies
 import toy_env
+from checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from flow import sample_tau
 from moh import horizons_from_stride
 from policy import MoHPolicy, PolicyConfig
@@ -94,6 +96,8 @@ class Config:
     """Algorithm 1's minimum active horizons m."""
     threads: int = 2
     """torch threads (the machine has 2 cores)."""
+    study: list[str] = field(default_factory=list)
+    """Run these analyses of the paper instead of the default tables ("all" for every one; see studies.py)."""
 
     def __post_init__(self):
         positive = ["demos_per_task", "episodes_per_task", "width", "depth", "heads", "context_tokens",
@@ -112,6 +116,11 @@ class Config:
             raise ValueError(f"--seeds: expected distinct integers >= 0, got {self.seeds}")
         if not self.dynamic_r or any(not r > 0 for r in self.dynamic_r):
             raise ValueError(f"--dynamic-r: expected numbers > 0, got {self.dynamic_r}")
+        if "all" in self.study:
+            self.study = list(studies.STUDIES)
+        unknown = [s for s in self.study if s not in studies.STUDIES]
+        if unknown:
+            raise ValueError(f"--study: expected names from {list(studies.STUDIES)} or 'all', got {unknown}")
         if self.width % self.heads or self.width % 2:
             raise ValueError(f"--width: expected an even multiple of --heads={self.heads}, got {self.width}")
 
@@ -145,11 +154,14 @@ def parse_config(argv: list[str] | None = None) -> Config:
         if f.type == "bool":
             parser.add_argument(flag, action="store_true", help=help_text)
         elif f.type.startswith("list"):
-            parser.add_argument(flag, nargs="+", type=int if "int" in f.type else float, help=help_text)
+            item = {"list[int]": int, "list[float]": float, "list[str]": str}[f.type]
+            parser.add_argument(flag, nargs="+", type=item, help=help_text)
         else:
             parser.add_argument(flag, type={"int": int, "float": float, "str": str}[f.type], help=help_text)
     given = vars(parser.parse_args(argv))
     values = {**(QUICK if given.get("quick") else {}), **given}
+    if values.get("study") and "seeds" not in given and not values.get("quick"):
+        values["seeds"] = [0, 1, 2]  # studies report mean +- std over 3 seeds by default
     cfg = Config(**values)
     if not cfg.out:
         cfg.out = time.strftime("runs/%Y%m%d-%H%M%S") + ("-quick" if cfg.quick else "")
@@ -255,12 +267,8 @@ def train_policy(pcfg: PolicyConfig, obs: torch.Tensor, chunks: torch.Tensor, cf
 
 
 # ---------------------------------------------------------------------------------------
-# Checkpoints: written atomically, loaded with weights_only=True, refused on any mismatch
+# Checkpoints (see checkpoints.py): keyed by everything that determines the weights
 # ---------------------------------------------------------------------------------------
-
-
-class CheckpointError(RuntimeError):
-    pass
 
 
 def train_key(pcfg: PolicyConfig, cfg: Config, seed: int) -> dict:
@@ -268,29 +276,6 @@ def train_key(pcfg: PolicyConfig, cfg: Config, seed: int) -> dict:
     fields = ["demos_per_task", "train_steps", "batch_size", "lr", "min_lr", "warmup_steps",
               "weight_decay", "grad_clip"]
     return {"policy": pcfg.to_dict(), "seed": seed, **{f: getattr(cfg, f) for f in fields}}
-
-
-def load_checkpoint(path: Path, key: dict) -> tuple[MoHPolicy, dict] | None:
-    """The policy stored at `path` if it was trained with `key`; None if there is no file."""
-    if not path.exists():
-        return None
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-        stored = json.loads(ckpt["key"])
-    except Exception as e:  # a truncated or foreign file
-        raise CheckpointError(f"cannot read checkpoint {path} ({type(e).__name__}); delete it to retrain") from None
-    if stored != key:
-        diff = sorted(k for k in set(stored) | set(key) if stored.get(k) != key.get(k))
-        raise CheckpointError(f"checkpoint {path} was trained with another config (differs in: "
-                              f"{', '.join(diff)}); use another --out/--ckpt-dir or delete it")
-    policy = MoHPolicy(PolicyConfig(**{**key["policy"], "horizons": tuple(key["policy"]["horizons"])}))
-    policy.load_state_dict(ckpt["state_dict"])
-    return policy.eval(), ckpt["stats"]
-
-
-def save_checkpoint(path: Path, key: dict, policy: MoHPolicy, stats: dict) -> None:
-    ckpt = {"key": json.dumps(key, sort_keys=True), "state_dict": policy.state_dict(), "stats": stats}
-    report.atomic_write(path, lambda tmp: torch.save(ckpt, tmp))
 
 
 def get_policy(name: str, horizons, cfg: Config, seed: int, obs, chunks, stats) -> tuple[MoHPolicy, bool]:
@@ -346,9 +331,10 @@ def main(argv: list[str] | None = None) -> dict:
 
     # -- demonstrations and the dataset --
     t0 = time.perf_counter()
-    demos = []
+    demos, by_task = [], {}
     for i, task in enumerate(tasks):
-        demos += toy_env.collect_demos(task, cfg.demos_per_task, seed=0)
+        by_task[task] = toy_env.collect_demos(task, cfg.demos_per_task, seed=0)
+        demos += by_task[task]
         el = time.perf_counter() - t0
         log("demos", task=task, episodes=cfg.demos_per_task, elapsed_s=el, eta_s=el / (i + 1) * (len(tasks) - i - 1))
     H_max = max(h[-1] for _, h in POLICIES)
@@ -357,6 +343,14 @@ def main(argv: list[str] | None = None) -> dict:
     obs_n = (obs - stats["obs_mean"]) / stats["obs_std"]
     chunks_n = (chunks - stats["act_mean"]) / stats["act_std"]
     log("data", samples=len(obs), chunk=H_max, fill="last-action")
+    if cfg.study:
+        if WORLD.size > 1:
+            raise SystemExit("error: --study runs in one process, not under torchrun")
+
+        def trained(name: str, seed: int) -> MoHPolicy:
+            return get_policy(name, dict(POLICIES)[name], cfg, seed, obs_n, chunks_n, stats)[0]
+
+        return studies.run(cfg, tasks, eval_seeds, by_task, trained, stats, t_start, log)
     if WORLD.main:
         expert = {t: toy_env.expert_success_rate(t, cfg.episodes_per_task, cfg.eval_seed) for t in tasks}
         log("expert", **{f"success/{t}": v for t, v in expert.items()})

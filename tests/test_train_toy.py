@@ -136,3 +136,23 @@ def test_quick_overrides_defaults_but_not_explicit_flags():
     cfg = tt.parse_config(["--quick", "--train-steps", "3"])
     assert cfg.train_steps == 3 and cfg.width == tt.QUICK["width"]
     assert tt.parse_config([]).width == tt.Config.width
+
+
+def test_every_study_runs_in_quick_mode_and_writes_its_table(tmp_path):
+    res = tt.main(["--quick", "--study", "all", "--out", str(tmp_path)])
+    md = (tmp_path / "results.md").read_text()
+    assert set(res["studies"]) == set(tt.studies.STUDIES)
+    for name in tt.studies.STUDIES:
+        assert f"### Study `{name}`" in md, name
+    dynamic = res["studies"]["dynamic"]["runs"]
+    assert {r["n_exec"] for r in dynamic if r["execution"] == "fixed"} == {5, 10, 15}
+    assert all(r["throughput"] == r["n_exec"] for r in dynamic if r["execution"] == "fixed")
+    steps = res["studies"]["thresholds"]["steps"]
+    assert steps and all(5 <= s["k_exec"] <= 18 and s["threshold"] >= 0 for s in steps)
+    assert len(res["studies"]["l1-error"]["rows"]) == 6
+    assert (tmp_path / "fig_study_dynamic.png").exists() and (tmp_path / "fig_study_thresholds.png").exists()
+
+
+def test_an_unknown_study_is_a_one_line_error():
+    proc = subprocess.run([sys.executable, "train_toy.py", "--study", "nope"], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 2 and "--study" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1

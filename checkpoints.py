@@ -1,0 +1,42 @@
+"""Checkpoints for `train_toy.py`: written atomically, loaded with weights_only=True, and refused
+with a clear message when they are unreadable or were trained with another config.
+
+Reading order: plumbing; nothing here is the method.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+import report
+from policy import MoHPolicy, PolicyConfig
+
+
+class CheckpointError(RuntimeError):
+    pass
+
+
+def load_checkpoint(path: Path, key: dict) -> tuple[MoHPolicy, dict] | None:
+    """The policy stored at `path` if it was trained with `key`; None if there is no file."""
+    if not path.exists():
+        return None
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+        stored = json.loads(ckpt["key"])
+    except Exception as e:  # a truncated or foreign file
+        raise CheckpointError(f"cannot read checkpoint {path} ({type(e).__name__}); delete it to retrain") from None
+    if stored != key:
+        diff = sorted(k for k in set(stored) | set(key) if stored.get(k) != key.get(k))
+        raise CheckpointError(f"checkpoint {path} was trained with another config (differs in: "
+                              f"{', '.join(diff)}); use another --out/--ckpt-dir or delete it")
+    policy = MoHPolicy(PolicyConfig(**{**key["policy"], "horizons": tuple(key["policy"]["horizons"])}))
+    policy.load_state_dict(ckpt["state_dict"])
+    return policy.eval(), ckpt["stats"]
+
+
+def save_checkpoint(path: Path, key: dict, policy: MoHPolicy, stats: dict) -> None:
+    ckpt = {"key": json.dumps(key, sort_keys=True), "state_dict": policy.state_dict(), "stats": stats}
+    report.atomic_write(path, lambda tmp: torch.save(ckpt, tmp))

@@ -1,0 +1,180 @@
+"""The paper's analyses rerun on the toy: `python train_toy.py --study NAME [NAME ...]`.
+
+Reading order: after `train_toy.py`, which builds the models these studies reuse. Each study
+takes the trained policies of the default run (same checkpoints wherever configs coincide) and
+returns a markdown table, a JSON record and, where it helps, a figure. Implemented so far:
+
+- `dynamic` (section "Effect of Dynamic Inference", Fig. dynamic): success against throughput for
+  Algorithm 1 at several r, beside fixed prefixes of 5, 10 and 15 actions;
+- `l1-error` (appendix "Per-Step Action Error Analysis", Table l1_error): mean l1 error of the
+  first 5 predicted actions of the single horizons 10, 20, 30, on training and held-out demos;
+- `thresholds` (appendix "Threshold Design in Dynamic Inference" and the rollout figure of
+  "Example of Dynamic Inference"): along one rollout of the longest task, the threshold and the
+  executed chunk length at every replanning step, and a picture of that rollout.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import report
+import toy_env
+from rollout import NormalizedPolicy, evaluate
+
+DENSE = "MoH{3..30}"
+SINGLES = ("H=10", "H=20", "H=30")
+
+
+@dataclass
+class StudyContext:
+    """What every study needs from `train_toy.py`."""
+
+    cfg: object  # train_toy.Config
+    tasks: list[str]
+    eval_seeds: list[int]
+    policy: Callable[[str, int], NormalizedPolicy]  # (policy name, seed) -> trained policy
+    train_demos: dict[str, list]  # task -> the training demonstrations
+    out: object  # pathlib.Path of the run's folder
+
+
+def _record(name, execution, n_exec, r, seed, results, horizons) -> dict:
+    success = {t: float(res.success.mean()) for t, res in results.items()}
+    return {"name": name, "execution": execution, "n_exec": n_exec, "r": r, "seed": seed, "horizons": horizons,
+            "episodes_per_task": len(next(iter(results.values())).success), "success": success,
+            "avg_success": float(np.mean(list(success.values()))),
+            "throughput": float(np.mean([res.throughput for res in results.values()]))}
+
+
+def study_dynamic(ctx: StudyContext) -> tuple[str, dict]:
+    cfg, runs = ctx.cfg, []
+    for seed in cfg.seeds:
+        policy = ctx.policy(DENSE, seed)
+        hs = list(policy.horizons)
+        for n_exec in (5, 10, 15):
+            res = {t: evaluate(policy, t, ctx.eval_seeds, n_exec=n_exec, noise_seed=seed) for t in ctx.tasks}
+            runs.append(_record(f"{DENSE} fixed {n_exec}", "fixed", n_exec, None, seed, res, hs))
+        for r in cfg.dynamic_r:
+            dyn = {"r": r, "n": cfg.dynamic_n, "m": cfg.dynamic_m}
+            res = {t: evaluate(policy, t, ctx.eval_seeds, dynamic=dyn, noise_seed=seed) for t in ctx.tasks}
+            runs.append(_record(f"{DENSE} dynamic r={r}", "dynamic", cfg.dynamic_n, r, seed, res, hs))
+    report.dynamic_figure(runs, ctx.out / "fig_study_dynamic.png")
+    md = (f"### Study `dynamic`: fixed prefixes against Algorithm 1 (n={cfg.dynamic_n}, m={cfg.dynamic_m}), "
+          f"seeds {cfg.seeds}\n\n{report.success_table(runs, ctx.tasks)}\n")
+    return md, {"runs": runs}
+
+
+def _first_actions_l1(policy: NormalizedPolicy, demos, k: int = 5, seed: int = 0) -> float:
+    """Mean l1 error (cm, summed over x and y) of the first k predicted actions of every chunk."""
+    gen = torch.Generator().manual_seed(seed)
+    errors = []
+    for ep in demos:
+        T = len(ep.actions)
+        H = policy.horizons[-1]
+        noise = torch.randn(T, H, toy_env.ACT_DIM, generator=gen)
+        pred = policy(ep.observations, noise).fused[:, :k].numpy()
+        idx = np.minimum(np.arange(T)[:, None] + np.arange(k)[None, :], T - 1)
+        errors.append(np.abs(pred - ep.actions[idx]).sum(-1).mean() * toy_env.SIZE / 2)
+    return float(np.mean(errors))
+
+
+def study_l1_error(ctx: StudyContext) -> tuple[str, dict]:
+    cfg = ctx.cfg
+    n = min(50, cfg.demos_per_task)
+    held_out = {t: toy_env.collect_demos(t, n, seed=200_000) for t in ctx.tasks}
+    rows = []
+    for name in SINGLES:
+        for split, demos in (("train", {t: d[:n] for t, d in ctx.train_demos.items()}), ("held-out", held_out)):
+            per_seed = [{t: _first_actions_l1(ctx.policy(name, s), demos[t], seed=s) for t in ctx.tasks}
+                        for s in cfg.seeds]
+            rows.append({"name": name, "split": split, "l1_cm": {t: [p[t] for p in per_seed] for t in ctx.tasks}})
+    head = "| policy | demos | " + " | ".join(ctx.tasks) + " | average |\n" + "| --- " * (len(ctx.tasks) + 3) + "|\n"
+    lines = []
+    for row in rows:
+        vals = [row["l1_cm"][t] for t in ctx.tasks]
+        avg = np.mean(vals, axis=0)
+        cells = [f"{np.mean(v):.2f} ± {np.std(v):.2f}" for v in vals] + [f"{np.mean(avg):.2f} ± {np.std(avg):.2f}"]
+        lines.append(f"| {row['name']} | {row['split']} | " + " | ".join(cells) + " |")
+    md = (f"### Study `l1-error`: mean l1 error (cm) of the first 5 predicted actions, {n} demos per task, "
+          f"mean ± std over seeds {cfg.seeds}\n\n{head}" + "\n".join(lines) + "\n")
+    return md, {"rows": rows, "demos_per_task": n}
+
+
+def study_thresholds(ctx: StudyContext) -> tuple[str, dict]:
+    cfg = ctx.cfg
+    task, r = ctx.tasks[-1], 1.1
+    policy = ctx.policy(DENSE, cfg.seeds[0])
+    res = evaluate(policy, task, ctx.eval_seeds[:1], dynamic={"r": r, "n": cfg.dynamic_n, "m": cfg.dynamic_m},
+                   noise_seed=cfg.seeds[0])
+    steps, t = [], 0
+    for i, entry in enumerate(res.trace):
+        d = np.array(entry["disagreement"])
+        steps.append({"replan": i, "env_step": t, "k_exec": entry["k_exec"],
+                      "threshold": float(r * d[:cfg.dynamic_n].mean()), "d_max": float(d.max())})
+        t += entry["k_exec"]
+    lines = [f"| {s['replan']} | {s['env_step']} | {s['k_exec']} | {s['threshold']:.4f} |" for s in steps]
+    md = (f"### Study `thresholds`: one `{task}` rollout (episode seed {ctx.eval_seeds[0]}) of {DENSE}, "
+          f"dynamic inference r={r}, n={cfg.dynamic_n}, m={cfg.dynamic_m}; success: {bool(res.success[0])}\n\n"
+          "| replanning step | env step | executed actions | threshold |\n| --- | --- | --- | --- |\n"
+          + "\n".join(lines) + "\n")
+    _rollout_figure(res.trace, task, ctx.out / "fig_study_thresholds.png")
+    return md, {"task": task, "r": r, "success": bool(res.success[0]), "steps": steps}
+
+
+def _rollout_figure(trace: list[dict], task: str, path) -> None:
+    """The agent's path with each executed chunk in its own colour, and K_exec per replan."""
+    plt = report._plt()
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(8, 3.6))
+    for i, entry in enumerate(trace):
+        chunk = (np.array(entry["chunk"])[: entry["k_exec"]] + 1) * toy_env.SIZE / 2
+        start = (np.array(entry["agent"]) + 1) * toy_env.SIZE / 2
+        path_xy = np.vstack([start, chunk])
+        ax.plot(path_xy[:, 0], path_xy[:, 1], "-", color=f"C{i % 10}", lw=2)
+        ax.plot(*start, "k.", ms=4)
+    ax.set_xlim(0, toy_env.SIZE)
+    ax.set_ylim(0, toy_env.SIZE)
+    ax.set_aspect("equal")
+    ax.set_title(f"{task}: executed chunks (commanded targets)", fontsize=8)
+    bx.bar(range(len(trace)), [e["k_exec"] for e in trace], color=[f"C{i % 10}" for i in range(len(trace))])
+    bx.set_xlabel("replanning step")
+    bx.set_ylabel("executed actions K_exec")
+    report._save(fig, path)
+
+
+STUDIES = {"dynamic": study_dynamic, "l1-error": study_l1_error, "thresholds": study_thresholds}
+
+
+def run(cfg, tasks, eval_seeds, by_task, get_policy, stats, t_start, log) -> dict:
+    """`--study`: each study of cfg.study on the (cached or trained) default policies; writes
+    results.md and results.json (under the key "studies") to cfg.out."""
+    cache: dict = {}
+
+    def policy(name: str, seed: int) -> NormalizedPolicy:
+        if (name, seed) not in cache:
+            cache[name, seed] = NormalizedPolicy(get_policy(name, seed), stats)
+        return cache[name, seed]
+
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ctx = StudyContext(cfg, tasks, eval_seeds, policy, by_task, out)
+    sections, records = [], {}
+    for name in cfg.study:
+        t0 = time.perf_counter()
+        md, records[name] = STUDIES[name](ctx)
+        sections.append(md)
+        log("study", name=name, elapsed_s=time.perf_counter() - t0)
+    wall = time.perf_counter() - t_start
+    md = "\n".join(sections) + f"\nwall time: {wall:.0f} s\n"
+    print("\n" + md, flush=True)
+    report.write_text(out / "results.md", md)
+    result = {"config": dataclasses.asdict(cfg), "tasks": tasks, "wall_seconds": wall, "studies": records}
+    report.write_json(out / "results.json", result)
+    log("done", out=str(out), wall_s=wall)
+    return result
