@@ -17,7 +17,7 @@ import torch
 from torch import Tensor
 
 import toy_env
-from consensus import consensus_length
+from consensus import AdaptiveTemporalEnsemble, consensus_length
 from policy import MoHPolicy, Prediction
 
 
@@ -61,12 +61,14 @@ class Rollouts:
 
 
 def evaluate(policy: NormalizedPolicy, task: str, seeds: list[int], n_exec: int = 5,
-             dynamic: dict | None = None, noise_seed: int = 0) -> Rollouts:
+             dynamic: dict | None = None, noise_seed: int = 0, ate: dict | None = None) -> Rollouts:
     """Roll out `policy` on the episode `seeds` of `task` in lockstep.
 
     Fixed execution runs the first `n_exec` actions of each chunk; `dynamic={"r": .., "n": ..,
-    "m": ..}` runs Algorithm 1's prefix instead. Each call draws noise for every episode, so an
-    episode's noise does not depend on which other episodes are still running.
+    "m": ..}` runs Algorithm 1's prefix instead; `ate={"alpha": .., "k": ..}` queries the policy
+    at every step and executes CogACT's adaptive temporal ensemble of the last k chunks. Each
+    call draws noise for every episode, so an episode's noise does not depend on which other
+    episodes are still running.
     """
     hs = policy.horizons
     H, D = hs[-1], toy_env.ACT_DIM
@@ -76,11 +78,17 @@ def evaluate(policy: NormalizedPolicy, task: str, seeds: list[int], n_exec: int 
     out = Rollouts(success=np.zeros(len(seeds), bool))
     alpha_sum, calls = torch.zeros(len(hs), H), 0
     gen = torch.Generator().manual_seed(noise_seed)
+    ensemble = AdaptiveTemporalEnsemble(**ate) if ate is not None else None
     while active.any():
         idx = np.flatnonzero(active)
         noise = torch.randn(len(seeds), H, D, generator=gen)[idx]
         pred = policy(obs[idx], noise)
-        if dynamic is None:
+        if ensemble is not None:  # one ensembled action per call; finished rows are kept at 0
+            full = torch.zeros(len(seeds), H, D)
+            full[idx] = pred.fused
+            pred = pred._replace(fused=ensemble(full)[idx][:, None])
+            k_exec = torch.ones(len(idx), dtype=torch.long)
+        elif dynamic is None:
             k_exec = torch.full((len(idx),), min(n_exec, H), dtype=torch.long)
         else:
             k_exec = consensus_length(pred.disagreement, hs, **dynamic)  # Alg. 1

@@ -10,7 +10,10 @@ returns a markdown table, a JSON record and, where it helps, a figure. Implement
   first 5 predicted actions of the single horizons 10, 20, 30, on training and held-out demos;
 - `thresholds` (appendix "Threshold Design in Dynamic Inference" and the rollout figure of
   "Example of Dynamic Inference"): along one rollout of the longest task, the threshold and the
-  executed chunk length at every replanning step, and a picture of that rollout.
+  executed chunk length at every replanning step, and a picture of that rollout;
+- `ate` (section "Comparison with Temporal Ensemble Strategy", Table temporal_ensemble): the
+  single horizon H = 30 and MoH {3, ..., 30}, each with fixed 5-step execution and with CogACT's
+  adaptive temporal ensemble (alpha = 0.1, the last K = 2 chunks, one action per policy call).
 """
 
 from __future__ import annotations
@@ -148,7 +151,26 @@ def _rollout_figure(trace: list[dict], task: str, path) -> None:
     report._save(fig, path)
 
 
-STUDIES = {"dynamic": study_dynamic, "l1-error": study_l1_error, "thresholds": study_thresholds}
+def study_ate(ctx: StudyContext, alpha: float = 0.1, k: int = 2) -> tuple[str, dict]:
+    cfg, runs = ctx.cfg, []
+    for seed in cfg.seeds:
+        for name, label in (("H=30", "baseline H=30"), (DENSE, DENSE)):
+            policy = ctx.policy(name, seed)
+            hs = list(policy.horizons)
+            res = {t: evaluate(policy, t, ctx.eval_seeds, n_exec=5, noise_seed=seed) for t in ctx.tasks}
+            runs.append(_record(label, "fixed", 5, None, seed, res, hs))
+            res = {t: evaluate(policy, t, ctx.eval_seeds, noise_seed=seed, ate={"alpha": alpha, "k": k})
+                   for t in ctx.tasks}
+            runs.append(_record(f"{label} + ATE", "ate", 1, None, seed, res, hs))
+    order = ["baseline H=30", "baseline H=30 + ATE", DENSE, f"{DENSE} + ATE"]
+    runs.sort(key=lambda r: (order.index(r["name"]), r["seed"]))
+    md = (f"### Study `ate`: adaptive temporal ensemble (alpha={alpha}, K={k}) against MoH, seeds {cfg.seeds}\n\n"
+          f"{report.success_table(runs, ctx.tasks)}\n")
+    return md, {"runs": runs, "alpha": alpha, "k": k}
+
+
+STUDIES = {"dynamic": study_dynamic, "l1-error": study_l1_error, "thresholds": study_thresholds,
+           "ate": study_ate}
 
 
 def run(cfg, tasks, eval_seeds, by_task, get_policy, stats, t_start, log) -> dict:

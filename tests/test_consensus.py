@@ -134,3 +134,21 @@ def test_ate_weights_agreeing_predictions_by_cosine_similarity():
     torch.testing.assert_close(out, w_new[0] * b[:, 0] + w_new[1] * a[:, 1])
     ate.reset()
     assert torch.equal(ate(b), b[:, 0])
+
+
+def test_ate_rollout_executes_one_ensembled_action_per_policy_call():
+    """rollout.evaluate with ATE: the policy is queried every step (throughput 1)."""
+    import toy_env
+    from policy import MoHPolicy, PolicyConfig
+    from rollout import NormalizedPolicy, evaluate
+
+    torch.manual_seed(0)
+    policy = MoHPolicy(PolicyConfig(obs_dim=toy_env.OBS_DIM, act_dim=2, horizons=(2, 4), width=8, depth=1, heads=2))
+    stats = {"obs_mean": torch.zeros(toy_env.OBS_DIM), "obs_std": torch.ones(toy_env.OBS_DIM),
+             "act_mean": torch.zeros(2), "act_std": torch.ones(2)}
+    res = evaluate(NormalizedPolicy(policy, stats), "reach", [0, 1], ate={"alpha": 0.1, "k": 2})
+    assert res.executed and set(res.executed) == {1} and res.throughput == 1.0
+    # every call steps each running episode once, so the calls add up to the episodes' lengths
+    assert len(res.executed) <= 2 * toy_env.MAX_STEPS["reach"]
+    if not res.success.any():
+        assert len(res.executed) == 2 * toy_env.MAX_STEPS["reach"]

@@ -150,6 +150,9 @@ def test_every_study_runs_in_quick_mode_and_writes_its_table(tmp_path):
     steps = res["studies"]["thresholds"]["steps"]
     assert steps and all(5 <= s["k_exec"] <= 18 and s["threshold"] >= 0 for s in steps)
     assert len(res["studies"]["l1-error"]["rows"]) == 6
+    ate = res["studies"]["ate"]["runs"]
+    assert [r["name"] for r in ate] == ["baseline H=30", "baseline H=30 + ATE", "MoH{3..30}", "MoH{3..30} + ATE"]
+    assert all(r["throughput"] == 1.0 for r in ate if r["execution"] == "ate")
     assert (tmp_path / "fig_study_dynamic.png").exists() and (tmp_path / "fig_study_thresholds.png").exists()
 
 
