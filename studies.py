@@ -13,7 +13,9 @@ returns a markdown table, a JSON record and, where it helps, a figure. Implement
   executed chunk length at every replanning step, and a picture of that rollout;
 - `ate` (section "Comparison with Temporal Ensemble Strategy", Table temporal_ensemble): the
   single horizon H = 30 and MoH {3, ..., 30}, each with fixed 5-step execution and with CogACT's
-  adaptive temporal ensemble (alpha = 0.1, the last K = 2 chunks, one action per policy call).
+  adaptive temporal ensemble (alpha = 0.1, the last K = 2 chunks, one action per policy call);
+- `regression` (the pi_reg rows of Table 1): the single horizons 10 and 30 against MoH
+  {3, ..., 30}, all trained as one-step L1 regression policies (the other settings unchanged).
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ class StudyContext:
     cfg: object  # train_toy.Config
     tasks: list[str]
     eval_seeds: list[int]
-    policy: Callable[[str, int], NormalizedPolicy]  # (policy name, seed) -> trained policy
+    policy: Callable[..., NormalizedPolicy]  # (policy name, seed[, objective]) -> trained policy
     train_demos: dict[str, list]  # task -> the training demonstrations
     out: object  # pathlib.Path of the run's folder
 
@@ -169,8 +171,20 @@ def study_ate(ctx: StudyContext, alpha: float = 0.1, k: int = 2) -> tuple[str, d
     return md, {"runs": runs, "alpha": alpha, "k": k}
 
 
+def study_regression(ctx: StudyContext) -> tuple[str, dict]:
+    cfg, runs = ctx.cfg, []
+    for seed in cfg.seeds:
+        for name in ("H=10", "H=30", DENSE):
+            policy = ctx.policy(name, seed, "regression")
+            res = {t: evaluate(policy, t, ctx.eval_seeds, n_exec=cfg.n_exec, noise_seed=seed) for t in ctx.tasks}
+            runs.append(_record(f"pi_reg {name}", "fixed", cfg.n_exec, None, seed, res, list(policy.horizons)))
+    md = (f"### Study `regression`: one-step L1 regression policies (pi_reg), fixed execution of {cfg.n_exec}, "
+          f"seeds {cfg.seeds}\n\n{report.success_table(runs, ctx.tasks)}\n")
+    return md, {"runs": runs}
+
+
 STUDIES = {"dynamic": study_dynamic, "l1-error": study_l1_error, "thresholds": study_thresholds,
-           "ate": study_ate}
+           "ate": study_ate, "regression": study_regression}
 
 
 def run(cfg, tasks, eval_seeds, by_task, get_policy, stats, t_start, log) -> dict:
@@ -178,10 +192,10 @@ def run(cfg, tasks, eval_seeds, by_task, get_policy, stats, t_start, log) -> dic
     results.md and results.json (under the key "studies") to cfg.out."""
     cache: dict = {}
 
-    def policy(name: str, seed: int) -> NormalizedPolicy:
-        if (name, seed) not in cache:
-            cache[name, seed] = NormalizedPolicy(get_policy(name, seed), stats)
-        return cache[name, seed]
+    def policy(name: str, seed: int, objective: str | None = None) -> NormalizedPolicy:
+        if (name, seed, objective) not in cache:
+            cache[name, seed, objective] = NormalizedPolicy(get_policy(name, seed, objective), stats)
+        return cache[name, seed, objective]
 
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)

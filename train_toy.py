@@ -347,8 +347,9 @@ def main(argv: list[str] | None = None) -> dict:
         if WORLD.size > 1:
             raise SystemExit("error: --study runs in one process, not under torchrun")
 
-        def trained(name: str, seed: int) -> MoHPolicy:
-            return get_policy(name, dict(POLICIES)[name], cfg, seed, obs_n, chunks_n, stats)[0]
+        def trained(name: str, seed: int, objective: str | None = None) -> MoHPolicy:
+            run_cfg = dataclasses.replace(cfg, objective=objective or cfg.objective)
+            return get_policy(name, dict(POLICIES)[name], run_cfg, seed, obs_n, chunks_n, stats)[0]
 
         return studies.run(cfg, tasks, eval_seeds, by_task, trained, stats, t_start, log)
     if WORLD.main:

@@ -153,6 +153,8 @@ def test_every_study_runs_in_quick_mode_and_writes_its_table(tmp_path):
     ate = res["studies"]["ate"]["runs"]
     assert [r["name"] for r in ate] == ["baseline H=30", "baseline H=30 + ATE", "MoH{3..30}", "MoH{3..30} + ATE"]
     assert all(r["throughput"] == 1.0 for r in ate if r["execution"] == "ate")
+    assert [r["name"] for r in res["studies"]["regression"]["runs"]] == ["pi_reg H=10", "pi_reg H=30", "pi_reg MoH{3..30}"]
+    assert len(list(tmp_path.glob("checkpoints/regression-*.pt"))) == 3
     assert (tmp_path / "fig_study_dynamic.png").exists() and (tmp_path / "fig_study_thresholds.png").exists()
 
 
