@@ -34,6 +34,7 @@ import report
 import studies
 import toy_env
 from checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from data import build_dataset, data_stats
 from flow import sample_tau
 from moh import horizons_from_stride
 from policy import MoHPolicy, PolicyConfig
@@ -179,34 +180,6 @@ def log(phase: str, **kv) -> None:
         return
     parts = [f"phase={phase}"] + [f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in kv.items()]
     print(" ".join(parts), flush=True)
-
-
-# ---------------------------------------------------------------------------------------
-# Data: chunks of length H cut from the demonstrations
-# ---------------------------------------------------------------------------------------
-
-
-def build_dataset(demos: list[toy_env.Episode], H: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Every (observation, next H actions) pair of every episode: obs (M, obs_dim), chunks (M, H, D).
-
-    A chunk that runs past its episode's end is filled with the episode's last action: the
-    actions are target positions, so repeating the last one means "stay where the task ended".
-    Chunks are relative to the agent's position when the chunk starts (see `rollout.py`).
-    """
-    obs, chunks = [], []
-    for ep in demos:
-        T = len(ep.actions)
-        idx = np.minimum(np.arange(T)[:, None] + np.arange(H)[None, :], T - 1)
-        obs.append(ep.observations)
-        chunks.append(ep.actions[idx] - ep.observations[:, None, toy_env.AGENT_XY])
-    return torch.from_numpy(np.concatenate(obs)), torch.from_numpy(np.concatenate(chunks))
-
-
-def data_stats(obs: torch.Tensor, chunks: torch.Tensor) -> dict[str, torch.Tensor]:
-    """z-score statistics (pi0's normalization); saved with every checkpoint."""
-    flat = chunks.reshape(-1, chunks.shape[-1])
-    return {"obs_mean": obs.mean(0), "obs_std": obs.std(0).clamp_min(1e-2),
-            "act_mean": flat.mean(0), "act_std": flat.std(0).clamp_min(1e-2)}
 
 
 # ---------------------------------------------------------------------------------------
