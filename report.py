@@ -117,14 +117,14 @@ def expert_table(expert: dict[str, float], n: int) -> str:
 # ---------------------------------------------------------------------------------------
 
 
-def _save(fig, path) -> None:
+def save_figure(fig, path) -> None:
     import matplotlib.pyplot as plt
 
     atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight"))
     plt.close(fig)
 
 
-def _plt():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -135,7 +135,7 @@ def _plt():
 
 def horizon_figure(runs: list[dict], tasks: list[str], path) -> None:
     """Success per task against the single horizon, MoH as horizontal lines (the paper's Fig. 1)."""
-    plt = _plt()
+    plt = pyplot()
     fixed = [r for r in runs if r["execution"] == "fixed"]
     fig, axes = plt.subplots(1, len(tasks) + 1, figsize=(3.2 * (len(tasks) + 1), 3), sharey=True)
     for ax, task in zip(axes, [*tasks, "average"]):
@@ -151,12 +151,12 @@ def horizon_figure(runs: list[dict], tasks: list[str], path) -> None:
         ax.set_xticks(singles)
     axes[0].set_ylabel("success rate")
     axes[-1].legend(fontsize=7, loc="lower right")
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def dynamic_figure(runs: list[dict], path) -> None:
     """Average success against throughput: dynamic inference at each r, and fixed prefixes."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(4.5, 3.2))
     for (name, execution, r, n_exec), group in _groups(runs).items():
         if execution == "dynamic" or (execution == "fixed" and "3..30" in name):
@@ -167,13 +167,13 @@ def dynamic_figure(runs: list[dict], path) -> None:
                         xytext=(3, 3), textcoords="offset points")
     ax.set_xlabel("throughput (actions executed per chunk)")
     ax.set_ylabel("average success rate")
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def gate_figure(alpha: dict[str, np.ndarray], horizons: list[int], path) -> None:
     """Mean gate weight per horizon (rows) and chunk step (columns), one panel per task, shown
     relative to uniform fusion (alpha * |H_k|: 1 = uniform, above 1 = favoured)."""
-    plt = _plt()
+    plt = pyplot()
     tasks = list(alpha)
     fig, axes = plt.subplots(1, len(tasks), figsize=(3.4 * len(tasks), 2.8))
     for ax, task in zip(np.atleast_1d(axes), tasks):
@@ -185,7 +185,7 @@ def gate_figure(alpha: dict[str, np.ndarray], horizons: list[int], path) -> None
         ax.set_xlabel("chunk step k")
     np.atleast_1d(axes)[0].set_ylabel("horizon h")
     fig.colorbar(im, ax=axes, fraction=0.02, label="weight / uniform weight")
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 # ---------------------------------------------------------------------------------------

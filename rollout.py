@@ -108,3 +108,14 @@ def evaluate(policy: NormalizedPolicy, task: str, seeds: list[int], n_exec: int 
                     break
     out.alpha_mean = (alpha_sum / max(calls, 1)).numpy()
     return out
+
+
+def run_record(name: str, objective: str, horizons, execution: str, n_exec: int, r: float | None,
+               seed: int, results: dict[str, Rollouts]) -> dict:
+    """One entry of results.json's "runs": the outcome of one policy on every task."""
+    success = {t: float(res.success.mean()) for t, res in results.items()}
+    return {"name": name, "objective": objective, "horizons": list(horizons), "execution": execution,
+            "n_exec": n_exec, "r": r, "seed": seed,
+            "episodes_per_task": len(next(iter(results.values())).success), "success": success,
+            "avg_success": float(np.mean(list(success.values()))),
+            "throughput": float(np.mean([res.throughput for res in results.values()]))}

@@ -32,7 +32,7 @@ import torch
 
 import report
 import toy_env
-from rollout import NormalizedPolicy, evaluate
+from rollout import NormalizedPolicy, evaluate, run_record
 
 DENSE = "MoH{3..30}"
 SINGLES = ("H=10", "H=20", "H=30")
@@ -50,14 +50,6 @@ class StudyContext:
     out: object  # pathlib.Path of the run's folder
 
 
-def _record(name, execution, n_exec, r, seed, results, horizons) -> dict:
-    success = {t: float(res.success.mean()) for t, res in results.items()}
-    return {"name": name, "execution": execution, "n_exec": n_exec, "r": r, "seed": seed, "horizons": horizons,
-            "episodes_per_task": len(next(iter(results.values())).success), "success": success,
-            "avg_success": float(np.mean(list(success.values()))),
-            "throughput": float(np.mean([res.throughput for res in results.values()]))}
-
-
 def study_dynamic(ctx: StudyContext) -> tuple[str, dict]:
     cfg, runs = ctx.cfg, []
     for seed in cfg.seeds:
@@ -65,11 +57,12 @@ def study_dynamic(ctx: StudyContext) -> tuple[str, dict]:
         hs = list(policy.horizons)
         for n_exec in (5, 10, 15):
             res = {t: evaluate(policy, t, ctx.eval_seeds, n_exec=n_exec, noise_seed=seed) for t in ctx.tasks}
-            runs.append(_record(f"{DENSE} fixed {n_exec}", "fixed", n_exec, None, seed, res, hs))
+            runs.append(run_record(f"{DENSE} fixed {n_exec}", cfg.objective, hs, "fixed", n_exec, None, seed, res))
         for r in cfg.dynamic_r:
             dyn = {"r": r, "n": cfg.dynamic_n, "m": cfg.dynamic_m}
             res = {t: evaluate(policy, t, ctx.eval_seeds, dynamic=dyn, noise_seed=seed) for t in ctx.tasks}
-            runs.append(_record(f"{DENSE} dynamic r={r}", "dynamic", cfg.dynamic_n, r, seed, res, hs))
+            runs.append(run_record(f"{DENSE} dynamic r={r}", cfg.objective, hs, "dynamic", cfg.dynamic_n, r,
+                                   seed, res))
     report.dynamic_figure(runs, ctx.out / "fig_study_dynamic.png")
     md = (f"### Study `dynamic`: fixed prefixes against Algorithm 1 (n={cfg.dynamic_n}, m={cfg.dynamic_m}), "
           f"seeds {cfg.seeds}\n\n{report.success_table(runs, ctx.tasks)}\n")
@@ -135,7 +128,7 @@ def study_thresholds(ctx: StudyContext) -> tuple[str, dict]:
 
 def _rollout_figure(trace: list[dict], task: str, path) -> None:
     """The agent's path with each executed chunk in its own colour, and K_exec per replan."""
-    plt = report._plt()
+    plt = report.pyplot()
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(8, 3.6))
     for i, entry in enumerate(trace):
         chunk = (np.array(entry["chunk"])[: entry["k_exec"]] + 1) * toy_env.SIZE / 2
@@ -150,7 +143,7 @@ def _rollout_figure(trace: list[dict], task: str, path) -> None:
     bx.bar(range(len(trace)), [e["k_exec"] for e in trace], color=[f"C{i % 10}" for i in range(len(trace))])
     bx.set_xlabel("replanning step")
     bx.set_ylabel("executed actions K_exec")
-    report._save(fig, path)
+    report.save_figure(fig, path)
 
 
 def study_ate(ctx: StudyContext, alpha: float = 0.1, k: int = 2) -> tuple[str, dict]:
@@ -160,10 +153,10 @@ def study_ate(ctx: StudyContext, alpha: float = 0.1, k: int = 2) -> tuple[str, d
             policy = ctx.policy(name, seed)
             hs = list(policy.horizons)
             res = {t: evaluate(policy, t, ctx.eval_seeds, n_exec=5, noise_seed=seed) for t in ctx.tasks}
-            runs.append(_record(label, "fixed", 5, None, seed, res, hs))
+            runs.append(run_record(label, cfg.objective, hs, "fixed", 5, None, seed, res))
             res = {t: evaluate(policy, t, ctx.eval_seeds, noise_seed=seed, ate={"alpha": alpha, "k": k})
                    for t in ctx.tasks}
-            runs.append(_record(f"{label} + ATE", "ate", 1, None, seed, res, hs))
+            runs.append(run_record(f"{label} + ATE", cfg.objective, hs, "ate", 1, None, seed, res))
     order = ["baseline H=30", "baseline H=30 + ATE", DENSE, f"{DENSE} + ATE"]
     runs.sort(key=lambda r: (order.index(r["name"]), r["seed"]))
     md = (f"### Study `ate`: adaptive temporal ensemble (alpha={alpha}, K={k}) against MoH, seeds {cfg.seeds}\n\n"
@@ -177,7 +170,8 @@ def study_regression(ctx: StudyContext) -> tuple[str, dict]:
         for name in ("H=10", "H=30", DENSE):
             policy = ctx.policy(name, seed, "regression")
             res = {t: evaluate(policy, t, ctx.eval_seeds, n_exec=cfg.n_exec, noise_seed=seed) for t in ctx.tasks}
-            runs.append(_record(f"pi_reg {name}", "fixed", cfg.n_exec, None, seed, res, list(policy.horizons)))
+            runs.append(run_record(f"pi_reg {name}", "regression", list(policy.horizons), "fixed", cfg.n_exec,
+                                   None, seed, res))
     md = (f"### Study `regression`: one-step L1 regression policies (pi_reg), fixed execution of {cfg.n_exec}, "
           f"seeds {cfg.seeds}\n\n{report.success_table(runs, ctx.tasks)}\n")
     return md, {"runs": runs}

@@ -26,7 +26,6 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import torch
 
 import distributed
@@ -38,7 +37,7 @@ from data import build_dataset, data_stats
 from flow import sample_tau
 from moh import horizons_from_stride
 from policy import MoHPolicy, PolicyConfig
-from rollout import NormalizedPolicy, evaluate
+from rollout import NormalizedPolicy, evaluate, run_record
 
 # ---------------------------------------------------------------------------------------
 # Configuration
@@ -276,14 +275,6 @@ def get_policy(name: str, horizons, cfg: Config, seed: int, obs, chunks, stats) 
 # ---------------------------------------------------------------------------------------
 
 
-def run_record(name, horizons, cfg: Config, seed, execution, n_exec, r, results) -> dict:
-    success = {t: float(res.success.mean()) for t, res in results.items()}
-    return {"name": name, "objective": cfg.objective, "horizons": list(horizons), "execution": execution,
-            "n_exec": n_exec, "r": r, "seed": seed, "episodes_per_task": cfg.episodes_per_task,
-            "success": success, "avg_success": float(np.mean(list(success.values()))),
-            "throughput": float(np.mean([res.throughput for res in results.values()]))}
-
-
 def main(argv: list[str] | None = None) -> dict:
     global WORLD
     try:
@@ -348,7 +339,7 @@ def main(argv: list[str] | None = None) -> dict:
             results = {t: evaluate(wrapped, t, eval_seeds, n_exec=n_exec, dynamic=dyn, noise_seed=seed)
                        for t in tasks}
             label = name if execution == "fixed" else f"{name} dynamic r={r}"
-            runs.append(run_record(label, hs, cfg, seed, execution, n_exec, r, results))
+            runs.append(run_record(label, cfg.objective, hs, execution, n_exec, r, seed, results))
             if execution == "fixed" and len(hs) > 1 and seed == cfg.seeds[0]:
                 alphas[name] = {t: res.alpha_mean.round(5).tolist() for t, res in results.items()}
             el = time.perf_counter() - t_jobs
