@@ -26,6 +26,7 @@ def load_checkpoint(path: Path, key: dict) -> tuple[MoHPolicy, dict] | None:
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
         stored = json.loads(ckpt["key"])
+        stored["policy"] = _with_new_fields(stored["policy"])
     except Exception as e:  # a truncated or foreign file
         raise CheckpointError(f"cannot read checkpoint {path} ({type(e).__name__}); delete it to retrain") from None
     if stored != key:
@@ -35,6 +36,13 @@ def load_checkpoint(path: Path, key: dict) -> tuple[MoHPolicy, dict] | None:
     policy = MoHPolicy(PolicyConfig(**{**key["policy"], "horizons": tuple(key["policy"]["horizons"])}))
     policy.load_state_dict(ckpt["state_dict"])
     return policy.eval(), ckpt["stats"]
+
+
+def _with_new_fields(policy: dict) -> dict:
+    """A stored policy config plus the PolicyConfig fields added after it was written, at their
+    defaults: a checkpoint written before a field existed was trained as that default."""
+    fresh = PolicyConfig(obs_dim=policy["obs_dim"], act_dim=policy["act_dim"]).to_dict()
+    return {**fresh, **policy}
 
 
 def save_checkpoint(path: Path, key: dict, policy: MoHPolicy, stats: dict) -> None:

@@ -42,9 +42,11 @@ def check_tensor(name: str, x, ndim: int, finite: bool = True) -> Tensor:
 
 
 def check_horizons(horizons) -> tuple[int, ...]:
-    """Validate a horizon set h_1 < ... < h_N and return it as a tuple of ints.
+    """Validate a horizon set h_1 <= ... <= h_N and return it as a tuple of ints.
 
-    The maximum horizon H is always `horizons[-1]` (the paper's h_N = H).
+    The maximum horizon H is always `horizons[-1]` (the paper's h_N = H). A horizon may repeat
+    only for the paper's identical-horizon ablation (ten copies of H = 30): a shared transformer
+    gives repeated copies the same input, so they predict the same chunk.
     """
     try:
         hs = tuple(horizons)
@@ -55,8 +57,8 @@ def check_horizons(horizons) -> tuple[int, ...]:
     for h in hs:
         if isinstance(h, bool) or not isinstance(h, int) or h < 1:
             raise ValueError(f"horizons: expected Python ints >= 1, got {hs!r}")
-    if any(a >= b for a, b in zip(hs, hs[1:])):
-        raise ValueError(f"horizons: expected strictly increasing values, got {hs!r}")
+    if any(a > b for a, b in zip(hs, hs[1:])):
+        raise ValueError(f"horizons: expected non-decreasing values, got {hs!r}")
     return hs
 
 
@@ -162,13 +164,14 @@ def interval_matrix(horizons) -> tuple[Tensor, Tensor]:
 
     Returns `steps` (N, H), row i the indicator of the steps of interval (h_{i-1}, h_i]
     divided by its size |S_i|, and `active` (N, N), row i True for the horizons h > h_{i-1}.
+    A repeated horizon makes an empty interval: its row of `steps` is all 0.
     """
     hs = check_horizons(horizons)
     lower = torch.tensor((0,) + hs[:-1])  # h_{i-1}
     upper = torch.tensor(hs)  # h_i
     k = torch.arange(hs[-1])
     in_interval = (k[None, :] >= lower[:, None]) & (k[None, :] < upper[:, None])
-    steps = in_interval.float() / (upper - lower)[:, None].float()
+    steps = in_interval.float() / (upper - lower).clamp_min(1)[:, None].float()
     active = upper[None, :] > lower[:, None]  # H_i = {h in H : h > h_{i-1}}
     return steps, active
 
@@ -179,7 +182,8 @@ def balance_loss(alpha: Tensor, horizons, eps: float = 1e-10, reduce_usage=None)
     alpha (B, N, H). For each interval (h_{i-1}, h_i], the usage of each active horizon is its
     weight averaged over the batch and the interval's steps; CV^2 = Var / (Mean^2 + eps) uses the
     unbiased (N_i - 1) variance, as the authors' code does. Intervals with one active horizon are
-    skipped and the loss is the mean over the rest (0 for a single horizon).
+    skipped (so are the empty intervals of a repeated horizon) and the loss is the mean over the
+    rest (0 for a single horizon).
 
     `reduce_usage`, if given, maps this batch's usage (N intervals, N horizons) to the usage to
     use instead: under data parallelism, the mean over all ranks (see `train_toy.py`), so that
@@ -193,7 +197,7 @@ def balance_loss(alpha: Tensor, horizons, eps: float = 1e-10, reduce_usage=None)
     if reduce_usage is not None:
         usage = reduce_usage(usage)
     n_act = active.sum(dim=1)
-    keep = n_act > 1  # I: intervals with |H_i| > 1
+    keep = (n_act > 1) & (steps.sum(dim=1) > 0)  # I: intervals with |H_i| > 1 (and a step)
     if not keep.any():
         return alpha.sum() * 0.0
     usage, active, n_act = usage[keep], active[keep], n_act[keep].to(alpha.dtype)
@@ -217,3 +221,29 @@ def per_horizon_loss(error: Tensor, horizons) -> Tensor:
     mask = horizon_mask(hs).to(error.device)[None, :, :, None]
     total = torch.where(mask, error, torch.zeros_like(error)).sum(dim=(0, 2, 3))
     return total / (B * D * torch.tensor(hs, dtype=error.dtype, device=error.device))
+
+
+def implicit_step_weights(horizons, lambda_ind: float = 1.0) -> Tensor:
+    """The per-step weights that MoH's objective implicitly puts on a chunk, (H,) with mean 1.
+
+    For the paper's loss-reweighting ablation: a single-horizon policy trained with these weights
+    on its per-step errors gets MoH's emphasis on early steps without MoH. Derivation: suppose
+    every horizon makes the same error e_k at step k (k = 0 .. H-1), which is all a single
+    horizon can do. L_mix averages the fused error over the H steps, and L^(h) averages it over
+    the first h steps (Eq. 15, `per_horizon_loss`), so
+
+        L_mix + lambda_ind * sum_n L^(h_n) = sum_k e_k * ( 1/H + lambda_ind * sum_{n : h_n > k} 1/h_n ).
+
+    Step k's weight is 1/H plus 1/h_n for every horizon still active at k: early steps count in
+    every horizon's average, late steps only in the long ones'. The weights sum to
+    1 + lambda_ind * N; dividing by their mean (1 + lambda_ind * N) / H makes their mean 1, so
+    the reweighted loss keeps the scale of the unweighted one. For {3, 6, ..., 30}: 2.75 on
+    steps 1-3, falling to 0.18 on steps 28-30.
+    """
+    hs = check_horizons(horizons)
+    if not lambda_ind >= 0:
+        raise ValueError(f"lambda_ind: expected a number >= 0, got {lambda_ind!r}")
+    H = hs[-1]
+    inverse = horizon_mask(hs).double() / torch.tensor(hs, dtype=torch.float64)[:, None]  # 1/h_n where k < h_n
+    weights = 1.0 / H + lambda_ind * inverse.sum(dim=0)
+    return (weights / weights.mean()).float()

@@ -27,7 +27,7 @@ from torch.nn import functional as F
 from consensus import disagreement
 from flow import euler_sample, interpolate, sample_tau, target_velocity, time_embedding
 from moh import (GateHead, balance_loss, check_horizons, check_tensor, fuse, gate_softmax,
-                 horizon_mask, per_horizon_loss, uniform_alpha)
+                 horizon_mask, implicit_step_weights, per_horizon_loss, uniform_alpha)
 
 PACKED_MIN_BATCH = 8  # "auto" runs the padded path below this batch size (see README, Performance)
 
@@ -60,6 +60,9 @@ class PolicyConfig:
     """lambda_ind of Eq. (15)."""
     lambda_bal: float = 1e-3
     """lambda_bal of Eq. (15)."""
+    reweight_as: tuple[int, ...] = ()
+    """A horizon set whose implicit per-step weights (`moh.implicit_step_weights`) weight this
+    policy's per-step errors: the paper's loss-reweighting ablation. () for none."""
     flow_steps: int = 10
     """S, Euler steps at inference for flow policies."""
     execution: str = "auto"
@@ -67,6 +70,16 @@ class PolicyConfig:
 
     def __post_init__(self):
         self.horizons = check_horizons(self.horizons)
+        if self.reweight_as:
+            self.reweight_as = check_horizons(self.reweight_as)
+            if self.reweight_as[-1] != self.horizons[-1]:
+                raise ValueError(f"reweight_as: expected a horizon set ending at H={self.horizons[-1]}, "
+                                 f"got {self.reweight_as}")
+        else:
+            self.reweight_as = ()
+        for name in ("lambda_ind", "lambda_bal"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name}: expected a number >= 0, got {getattr(self, name)!r}")
         for name in ("obs_dim", "act_dim", "width", "depth", "heads", "context_tokens", "flow_steps"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -81,7 +94,7 @@ class PolicyConfig:
 
     def to_dict(self) -> dict:
         d = asdict(self)
-        d["horizons"] = list(self.horizons)
+        d["horizons"], d["reweight_as"] = list(self.horizons), list(self.reweight_as)
         return d
 
 
@@ -270,8 +283,11 @@ class MoHPolicy(nn.Module):
             target, error = actions, lambda e: e.abs()  # Eq. (8)
         per_h, alpha = self.mix(kvs, tokens, execution)
         fused = fuse(per_h, alpha)  # Eq. (11)
-        l_mix = error(fused - target).mean()
-        l_h = per_horizon_loss(error(per_h - target[:, None]), self.horizons)
+        step_w = torch.ones(H, 1).to(actions)
+        if cfg.reweight_as:  # the loss-reweighting ablation: per-step weights of mean 1
+            step_w = implicit_step_weights(cfg.reweight_as, cfg.lambda_ind).to(actions)[:, None]  # (H, 1)
+        l_mix = (step_w * error(fused - target)).mean()
+        l_h = per_horizon_loss(step_w * error(per_h - target[:, None]), self.horizons)
         l_ind = l_h.sum()
         l_bal = balance_loss(alpha, self.horizons, reduce_usage=self.reduce_usage)  # Eq. (12-14)
         total = l_mix + cfg.lambda_ind * l_ind + cfg.lambda_bal * l_bal  # Eq. (15)

@@ -32,10 +32,27 @@ import torch
 
 import report
 import toy_env
+from moh import horizons_from_stride
 from rollout import NormalizedPolicy, evaluate, run_record
 
 DENSE = "MoH{3..30}"
 SINGLES = ("H=10", "H=20", "H=30")
+NO_BAL = "MoH{3..30} without L_bal"
+
+# The policies that only the studies train, as PolicyConfig settings (the default run's
+# policies are train_toy.POLICIES). Every other setting is the default run's.
+STUDY_POLICIES: dict[str, dict] = {
+    "MoH 10x{30}": {"horizons": (30,) * 10},  # ablations: ten identical horizons
+    "H=30 reweighted": {"horizons": (30,), "reweight_as": horizons_from_stride(30, 3)},  # ablations
+    "MoH{3..30} mean fusion": {"horizons": horizons_from_stride(30, 3), "fusion": "mean"},  # ablations
+    NO_BAL: {"horizons": horizons_from_stride(30, 3), "lambda_bal": 0.0},  # ablations, gate-weights
+    "MoH{5..30}": {"horizons": horizons_from_stride(30, 5)},  # density
+    "MoH{2..30}": {"horizons": horizons_from_stride(30, 2)},  # density
+    "MoH{1..30}": {"horizons": horizons_from_stride(30, 1)},  # density
+    "MoH{1..10}": {"horizons": horizons_from_stride(10, 1)},  # max-horizon
+    "H=50": {"horizons": (50,)},  # max-horizon
+    "MoH{5..50}": {"horizons": horizons_from_stride(50, 5)},  # max-horizon
+}
 
 
 @dataclass
@@ -48,6 +65,26 @@ class StudyContext:
     policy: Callable[..., NormalizedPolicy]  # (policy name, seed[, objective]) -> trained policy
     train_demos: dict[str, list]  # task -> the training demonstrations
     out: object  # pathlib.Path of the run's folder
+    _fixed: dict = dataclasses.field(default_factory=dict)
+
+    def fixed(self, name: str, seed: int) -> dict:
+        """task -> Rollouts of policy `name` (seed) with fixed execution of cfg.n_exec actions,
+        evaluated once and shared by the studies (the result is deterministic)."""
+        if (name, seed) not in self._fixed:
+            policy = self.policy(name, seed)
+            self._fixed[name, seed] = {t: evaluate(policy, t, self.eval_seeds, n_exec=self.cfg.n_exec,
+                                                   noise_seed=seed) for t in self.tasks}
+        return self._fixed[name, seed]
+
+    def success_runs(self, rows: list[tuple[str, str]]) -> list[dict]:
+        """run records of (label, policy name) rows with fixed execution, every seed."""
+        runs = []
+        for label, name in rows:
+            for seed in self.cfg.seeds:
+                hs = list(self.policy(name, seed).horizons)
+                runs.append(run_record(label, self.cfg.objective, hs, "fixed", self.cfg.n_exec, None, seed,
+                                       self.fixed(name, seed)))
+        return runs
 
 
 def study_dynamic(ctx: StudyContext) -> tuple[str, dict]:
@@ -56,7 +93,8 @@ def study_dynamic(ctx: StudyContext) -> tuple[str, dict]:
         policy = ctx.policy(DENSE, seed)
         hs = list(policy.horizons)
         for n_exec in (5, 10, 15):
-            res = {t: evaluate(policy, t, ctx.eval_seeds, n_exec=n_exec, noise_seed=seed) for t in ctx.tasks}
+            res = ctx.fixed(DENSE, seed) if n_exec == cfg.n_exec else {
+                t: evaluate(policy, t, ctx.eval_seeds, n_exec=n_exec, noise_seed=seed) for t in ctx.tasks}
             runs.append(run_record(f"{DENSE} fixed {n_exec}", cfg.objective, hs, "fixed", n_exec, None, seed, res))
         for r in cfg.dynamic_r:
             dyn = {"r": r, "n": cfg.dynamic_n, "m": cfg.dynamic_m}
@@ -152,8 +190,7 @@ def study_ate(ctx: StudyContext, alpha: float = 0.1, k: int = 2) -> tuple[str, d
         for name, label in (("H=30", "baseline H=30"), (DENSE, DENSE)):
             policy = ctx.policy(name, seed)
             hs = list(policy.horizons)
-            res = {t: evaluate(policy, t, ctx.eval_seeds, n_exec=5, noise_seed=seed) for t in ctx.tasks}
-            runs.append(run_record(label, cfg.objective, hs, "fixed", 5, None, seed, res))
+            runs.append(run_record(label, cfg.objective, hs, "fixed", cfg.n_exec, None, seed, ctx.fixed(name, seed)))
             res = {t: evaluate(policy, t, ctx.eval_seeds, noise_seed=seed, ate={"alpha": alpha, "k": k})
                    for t in ctx.tasks}
             runs.append(run_record(f"{label} + ATE", cfg.objective, hs, "ate", 1, None, seed, res))
@@ -177,14 +214,85 @@ def study_regression(ctx: StudyContext) -> tuple[str, dict]:
     return md, {"runs": runs}
 
 
+ABLATIONS = [("baseline H=30", "H=30"), ("+MoH, 10 identical horizons (all 30)", "MoH 10x{30}"),
+             ("+loss reweighting, no MoH", "H=30 reweighted"), ("+MoH, average fusion", "MoH{3..30} mean fusion"),
+             ("+MoH without L_bal", NO_BAL), ("+MoH (full)", DENSE)]
+
+
+def study_ablations(ctx: StudyContext) -> tuple[str, dict]:
+    runs = ctx.success_runs(ABLATIONS)
+    md = (f"### Study `ablations`: mixture and balance variants at H_max = 30, stride 3, fixed execution of "
+          f"{ctx.cfg.n_exec}, seeds {ctx.cfg.seeds}\n\n{report.success_table(runs, ctx.tasks)}\n")
+    return md, {"runs": runs}
+
+
+DENSITY = [("H=30 (single)", "H=30"), ("d=10 {10,20,30}", "MoH{10,20,30}"), ("d=5 {5,...,30}", "MoH{5..30}"),
+           ("d=3 {3,...,30}", DENSE), ("d=2 {2,...,30}", "MoH{2..30}"), ("d=1 {1,...,30}", "MoH{1..30}")]
+
+
+def study_density(ctx: StudyContext) -> tuple[str, dict]:
+    runs = ctx.success_runs(DENSITY)
+    md = (f"### Study `density`: H_max = 30 with horizon stride d, fixed execution of {ctx.cfg.n_exec}, "
+          f"seeds {ctx.cfg.seeds}\n\n{report.success_table(runs, ctx.tasks)}\n")
+    return md, {"runs": runs}
+
+
+MAX_HORIZON = [("H=10", "H=10"), ("MoH{1,...,10}", "MoH{1..10}"), ("H=30", "H=30"), ("MoH{3,...,30}", DENSE),
+               ("H=50", "H=50"), ("MoH{5,...,50}", "MoH{5..50}")]
+
+
+def study_max_horizon(ctx: StudyContext) -> tuple[str, dict]:
+    runs = ctx.success_runs(MAX_HORIZON)
+    md = (f"### Study `max-horizon`: 10 horizon groups with H_max = 10, 30, 50 against single horizons, "
+          f"fixed execution of {ctx.cfg.n_exec}, seeds {ctx.cfg.seeds}\n\n{report.success_table(runs, ctx.tasks)}\n")
+    return md, {"runs": runs}
+
+
+def study_gate_weights(ctx: StudyContext, steps: int = 3) -> tuple[str, dict]:
+    """Mean gate weight (%) per horizon over the first `steps` chunk steps of every prediction
+    made in the fixed-execution rollouts (the executed ones), per task, with and without L_bal."""
+    rows = []
+    for label, name in (("with L_bal", DENSE), ("without L_bal", NO_BAL)):
+        for task in ctx.tasks:
+            per_seed = [100 * ctx.fixed(name, s)[task].alpha_mean[:, :steps].mean(axis=1) for s in ctx.cfg.seeds]
+            rows.append({"variant": label, "task": task, "weights_pct": np.mean(per_seed, axis=0).tolist(),
+                         "std_pct": np.std(per_seed, axis=0).tolist()})
+    hs = list(ctx.policy(DENSE, ctx.cfg.seeds[0]).horizons)
+    head = ("| variant | task | " + " | ".join(f"h={h}" for h in hs) + " | max std |\n"
+            + "| --- " * (len(hs) + 3) + "|\n")
+    lines = [f"| {r['variant']} | {r['task']} | " + " | ".join(f"{w:.2f}" for w in r["weights_pct"])
+             + f" | {max(r['std_pct']):.2f} |" for r in rows]
+    task = ctx.tasks[-1]
+    report.gate_figure({f"{task}, {label}": ctx.fixed(name, ctx.cfg.seeds[0])[task].alpha_mean
+                        for label, name in (("with L_bal", DENSE), ("without L_bal", NO_BAL))},
+                       hs, ctx.out / "fig_study_gate_weights.png")
+    md = (f"### Study `gate-weights`: mean gate weight (%) per horizon over the first {steps} steps of each "
+          f"chunk, fixed execution of {ctx.cfg.n_exec}, mean over seeds {ctx.cfg.seeds} (max std: the "
+          f"largest std over seeds in the row)\n\n{head}" + "\n".join(lines) + "\n")
+    return md, {"rows": rows, "horizons": hs, "steps": steps}
+
+
 STUDIES = {"dynamic": study_dynamic, "l1-error": study_l1_error, "thresholds": study_thresholds,
-           "ate": study_ate, "regression": study_regression}
+           "ate": study_ate, "regression": study_regression, "ablations": study_ablations,
+           "density": study_density, "max-horizon": study_max_horizon, "gate-weights": study_gate_weights}
+
+# The trained policies each study needs, as (policy name, objective or None for --objective),
+# so that every missing one can be trained up front, `--jobs` at a time.
+NEEDS = {"dynamic": [(DENSE, None)], "l1-error": [(n, None) for n in SINGLES], "thresholds": [(DENSE, None)],
+         "ate": [("H=30", None), (DENSE, None)],
+         "regression": [(n, "regression") for n in ("H=10", "H=30", DENSE)],
+         "ablations": [(n, None) for _, n in ABLATIONS], "density": [(n, None) for _, n in DENSITY],
+         "max-horizon": [(n, None) for _, n in MAX_HORIZON], "gate-weights": [(DENSE, None), (NO_BAL, None)]}
 
 
-def run(cfg, tasks, eval_seeds, by_task, get_policy, stats, t_start, log) -> dict:
-    """`--study`: each study of cfg.study on the (cached or trained) default policies; writes
-    results.md and results.json (under the key "studies") to cfg.out."""
+def run(cfg, tasks, eval_seeds, by_task, get_policy, stats, t_start, log, pretrain=None) -> dict:
+    """`--study`: each study of cfg.study on the (cached or trained) policies; writes results.md
+    and results.json (under the key "studies") to cfg.out. `pretrain`, if given, first trains
+    every needed policy that has no checkpoint yet (train_toy.py does it `--jobs` at a time)."""
     cache: dict = {}
+    if pretrain is not None:
+        pretrain(list(dict.fromkeys((name, seed, objective) for study in cfg.study
+                                    for name, objective in NEEDS[study] for seed in cfg.seeds)))
 
     def policy(name: str, seed: int, objective: str | None = None) -> NormalizedPolicy:
         if (name, seed, objective) not in cache:

@@ -96,12 +96,15 @@ class Config:
     """Algorithm 1's minimum active horizons m."""
     threads: int = 2
     """torch threads (the machine has 2 cores)."""
+    jobs: int = 2
+    """--study: policies without a checkpoint are trained this many at a time, in worker
+    processes of threads // jobs torch threads each."""
     study: list[str] = field(default_factory=list)
     """Run these analyses of the paper instead of the default tables ("all" for every one; see studies.py)."""
 
     def __post_init__(self):
         positive = ["demos_per_task", "episodes_per_task", "width", "depth", "heads", "context_tokens",
-                    "train_steps", "batch_size", "n_exec", "dynamic_n", "dynamic_m", "threads"]
+                    "train_steps", "batch_size", "n_exec", "dynamic_n", "dynamic_m", "threads", "jobs"]
         for name in positive:
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')}: expected an integer >= 1, got {getattr(self, name)}")
@@ -131,6 +134,14 @@ QUICK = dict(demos_per_task=3, episodes_per_task=3, width=16, depth=1, heads=2, 
 # The policies of the default run: (name, horizons), the paper's Fig. 1 and Table 1 settings.
 POLICIES = [("H=10", (10,)), ("H=20", (20,)), ("H=30", (30,)),
             ("MoH{10,20,30}", (10, 20, 30)), ("MoH{3..30}", horizons_from_stride(30, 3))]
+
+
+def policy_spec(name: str) -> dict:
+    """The PolicyConfig settings of a named policy: the default run's, or a study's."""
+    specs = {**{n: {"horizons": hs} for n, hs in POLICIES}, **studies.STUDY_POLICIES}
+    if name not in specs:
+        raise ValueError(f"policy: expected one of {list(specs)}, got {name!r}")
+    return specs[name]
 
 
 def _field_docs(cls) -> dict[str, str]:
@@ -250,14 +261,19 @@ def train_key(pcfg: PolicyConfig, cfg: Config, seed: int) -> dict:
     return {"policy": pcfg.to_dict(), "seed": seed, **{f: getattr(cfg, f) for f in fields}}
 
 
-def get_policy(name: str, horizons, cfg: Config, seed: int, obs, chunks, stats) -> tuple[MoHPolicy, bool]:
-    """Load the matching checkpoint, or train and save one. Returns (policy, was_cached)."""
-    pcfg = PolicyConfig(obs_dim=toy_env.OBS_DIM, act_dim=toy_env.ACT_DIM, horizons=tuple(horizons),
-                        objective=cfg.objective, width=cfg.width, depth=cfg.depth, heads=cfg.heads,
-                        context_tokens=cfg.context_tokens)
-    key = train_key(pcfg, cfg, seed)
+def checkpoint_path(name: str, cfg: Config, seed: int) -> Path:
     slug = name.replace("{", "-").replace("}", "").replace(",", "-").replace("..", "to").replace("=", "")
-    path = Path(cfg.ckpt_dir) / f"{cfg.objective}-{slug}-seed{seed}.pt"
+    return Path(cfg.ckpt_dir) / f"{cfg.objective}-{slug.replace(' ', '-')}-seed{seed}.pt"
+
+
+def get_policy(name: str, spec: dict, cfg: Config, seed: int, obs, chunks, stats) -> tuple[MoHPolicy, bool]:
+    """Load the matching checkpoint, or train and save one. `spec`: PolicyConfig settings (at
+    least the horizons). Returns (policy, was_cached)."""
+    pcfg = PolicyConfig(obs_dim=toy_env.OBS_DIM, act_dim=toy_env.ACT_DIM, objective=cfg.objective,
+                        width=cfg.width, depth=cfg.depth, heads=cfg.heads, context_tokens=cfg.context_tokens,
+                        **spec)
+    key = train_key(pcfg, cfg, seed)
+    path = checkpoint_path(name, cfg, seed)
     loaded = load_checkpoint(path, key)
     if loaded is not None:
         if any(not torch.equal(loaded[1][k], stats[k]) for k in stats):
@@ -268,6 +284,34 @@ def get_policy(name: str, horizons, cfg: Config, seed: int, obs, chunks, stats) 
         save_checkpoint(path, key, policy, stats)
     WORLD.barrier()
     return policy, False
+
+
+def _train_in_worker(job) -> tuple[str, int, float]:
+    """One policy trained and checkpointed in a worker process of `pretrain`."""
+    name, seed, objective, cfg, data = job
+    torch.set_num_threads(max(1, cfg.threads // cfg.jobs))
+    t0 = time.perf_counter()
+    get_policy(name, policy_spec(name), dataclasses.replace(cfg, objective=objective or cfg.objective), seed, *data)
+    return name, seed, time.perf_counter() - t0
+
+
+def pretrain(jobs: list[tuple], cfg: Config, data: tuple) -> None:
+    """Train the (name, seed, objective) policies that have no checkpoint yet, cfg.jobs at a
+    time in worker processes, longest first; the caller then loads them from their checkpoints.
+    A worker runs threads // jobs torch threads, so its weights can differ from an in-process
+    training's in the last float bits (the checkpoint key does not include threads)."""
+    todo = [j for j in jobs if not checkpoint_path(j[0], dataclasses.replace(cfg, objective=j[2] or cfg.objective),
+                                                   j[1]).exists()]
+    if cfg.jobs < 2 or len(todo) < 2:
+        return  # trained in-process when first used
+    todo.sort(key=lambda j: -sum(policy_spec(j[0])["horizons"]))  # token count ~ training cost
+    import multiprocessing
+
+    t0 = time.perf_counter()
+    with multiprocessing.get_context("spawn").Pool(cfg.jobs) as pool:
+        for i, (name, seed, el) in enumerate(pool.imap_unordered(_train_in_worker, [(*j, cfg, data) for j in todo])):
+            log("pretrain", run=name, seed=seed, train_s=el, done=f"{i + 1}/{len(todo)}",
+                elapsed_s=time.perf_counter() - t0)
 
 
 # ---------------------------------------------------------------------------------------
@@ -301,21 +345,25 @@ def main(argv: list[str] | None = None) -> dict:
         demos += by_task[task]
         el = time.perf_counter() - t0
         log("demos", task=task, episodes=cfg.demos_per_task, elapsed_s=el, eta_s=el / (i + 1) * (len(tasks) - i - 1))
-    H_max = max(h[-1] for _, h in POLICIES)
-    obs, chunks = build_dataset(demos, H_max)
-    stats = data_stats(obs, chunks)
+    # Chunks as long as the longest policy needs (a policy trains on their first H steps); the
+    # statistics come from the default run's 30-step chunks, whatever policies are trained.
+    H_default = max(h[-1] for _, h in POLICIES)
+    H_data = max([H_default] + [policy_spec(n)["horizons"][-1] for s in cfg.study for n, _ in studies.NEEDS[s]])
+    obs, chunks = build_dataset(demos, H_data)
+    stats = data_stats(obs, chunks[:, :H_default])
     obs_n = (obs - stats["obs_mean"]) / stats["obs_std"]
     chunks_n = (chunks - stats["act_mean"]) / stats["act_std"]
-    log("data", samples=len(obs), chunk=H_max, fill="last-action")
+    log("data", samples=len(obs), chunk=H_data, fill="last-action")
     if cfg.study:
         if WORLD.size > 1:
             raise SystemExit("error: --study runs in one process, not under torchrun")
 
         def trained(name: str, seed: int, objective: str | None = None) -> MoHPolicy:
             run_cfg = dataclasses.replace(cfg, objective=objective or cfg.objective)
-            return get_policy(name, dict(POLICIES)[name], run_cfg, seed, obs_n, chunks_n, stats)[0]
+            return get_policy(name, policy_spec(name), run_cfg, seed, obs_n, chunks_n, stats)[0]
 
-        return studies.run(cfg, tasks, eval_seeds, by_task, trained, stats, t_start, log)
+        return studies.run(cfg, tasks, eval_seeds, by_task, trained, stats, t_start, log,
+                           pretrain=lambda jobs: pretrain(jobs, cfg, (obs_n, chunks_n, stats)))
     if WORLD.main:
         expert = {t: toy_env.expert_success_rate(t, cfg.episodes_per_task, cfg.eval_seed) for t in tasks}
         log("expert", **{f"success/{t}": v for t, v in expert.items()})
@@ -325,7 +373,7 @@ def main(argv: list[str] | None = None) -> dict:
     jobs = [(seed, name, hs) for seed in cfg.seeds for name, hs in POLICIES]
     t_jobs = time.perf_counter()
     for j, (seed, name, hs) in enumerate(jobs):
-        policy, cached = get_policy(name, hs, cfg, seed, obs_n, chunks_n, stats)
+        policy, cached = get_policy(name, {"horizons": hs}, cfg, seed, obs_n, chunks_n, stats)
         n_cached += cached
         if not WORLD.main:  # rank 0 alone evaluates; the others wait for it, then train the next
             WORLD.barrier()

@@ -198,7 +198,7 @@ def test_per_horizon_loss_averages_the_first_h_steps_only(data):
 # -- bad input ---------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("bad", [(), (3, 3), (5, 2), (0, 4), (1.0, 2), (True, 2), "abc", None])
+@pytest.mark.parametrize("bad", [(), (3, 2), (5, 2), (0, 4), (1.0, 2), (True, 2), "abc", None])
 def test_check_horizons_rejects_bad_sets_naming_the_argument(bad):
     with pytest.raises(ValueError, match="horizons"):
         check_horizons(bad)
