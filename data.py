@@ -24,7 +24,7 @@ def build_dataset(demos: list[toy_env.Episode], H: int) -> tuple[torch.Tensor, t
     obs, chunks = [], []
     for ep in demos:
         T = len(ep.actions)
-        idx = np.minimum(np.arange(T)[:, None] + np.arange(H)[None, :], T - 1)
+        idx = np.minimum(np.arange(T)[:, None] + np.arange(H)[None, :], T - 1)  # Eq. (1): a_t .. a_{t+H-1}
         obs.append(ep.observations)
         chunks.append(ep.actions[idx] - ep.observations[:, None, toy_env.AGENT_XY])
     return torch.from_numpy(np.concatenate(obs)), torch.from_numpy(np.concatenate(chunks))

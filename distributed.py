@@ -1,7 +1,7 @@
 """Data parallelism for `train_toy.py` under torchrun: the process group, shards, global usage.
 
 Reading order: plumbing, read with `train_toy.py`. The one piece of the method here is how the
-balance loss (arXiv 2511.19433, Eq. 12-14) sees the batch when each rank holds a shard of it:
+balance loss (arXiv 2511.19433, Eq. 14-16) sees the batch when each rank holds a shard of it:
 
 - "local": each rank computes the horizons' usage on its own shard, as plain DDP gives for free.
   With R ranks that is R balance losses on batches R times smaller, averaged through the

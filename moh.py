@@ -1,7 +1,7 @@
 """Mixture of Horizons: horizon sets, masks, the gate, fusion and the balance loss.
 
 Reading order: this is the first file. It holds the method of the paper's section
-"Mixture of Horizons" (arXiv 2511.19433, Eq. 9-15) as small functions on tensors, so that
+"Mixture of Horizons" (arXiv 2511.19433, Eq. 9-17) as small functions on tensors, so that
 it can be lifted into any full-attention action transformer. `flow.py` (the flow-matching
 objective) and `consensus.py` (Algorithm 1) come next; `policy.py` composes all three into a
 trainable policy.
@@ -37,7 +37,7 @@ def check_tensor(name: str, x, ndim: int, finite: bool = True) -> Tensor:
 
 
 # ---------------------------------------------------------------------------------------
-# Horizon sets and the mask (Eq. 9, action chunk rearrangement)
+# Horizon sets and the mask (Eq. 10, action chunk rearrangement)
 # ---------------------------------------------------------------------------------------
 
 
@@ -76,7 +76,7 @@ def horizon_mask(horizons) -> Tensor:
     """Bool (N, H): True where step index k < h_n, i.e. horizon h_n predicts step k."""
     hs = check_horizons(horizons)
     steps = torch.arange(hs[-1])
-    return steps[None, :] < torch.tensor(hs)[:, None]  # Eq. (9): A^(h) = (a_1, ..., a_h)
+    return steps[None, :] < torch.tensor(hs)[:, None]  # Eq. (10): A^(h) = (a_1, ..., a_h)
 
 
 def active_counts(horizons) -> Tensor:
@@ -85,7 +85,7 @@ def active_counts(horizons) -> Tensor:
 
 
 # ---------------------------------------------------------------------------------------
-# The gate and the fusion (Eq. 10-11)
+# The gate and the fusion (Eq. 12-13)
 # ---------------------------------------------------------------------------------------
 
 
@@ -97,7 +97,7 @@ def _check_alpha_like(name: str, x: Tensor, horizons: tuple[int, ...]) -> None:
 
 
 def gate_softmax(logits: Tensor, horizons) -> Tensor:
-    """Gate weights alpha (B, N, H) from gate logits g (B, N, H), Eq. (10).
+    """Gate weights alpha (B, N, H) from gate logits g (B, N, H), Eq. (12).
 
     At each step the softmax runs over the horizons valid there; invalid entries are exactly 0.
     Softmax subtracts the maximum, so any finite logits (even +-1e4) give finite weights.
@@ -106,7 +106,7 @@ def gate_softmax(logits: Tensor, horizons) -> Tensor:
     check_tensor("logits", logits, 3)
     _check_alpha_like("logits", logits, hs)
     mask = horizon_mask(hs).to(logits.device)
-    return logits.masked_fill(~mask, float("-inf")).softmax(dim=1)  # Eq. (10)
+    return logits.masked_fill(~mask, float("-inf")).softmax(dim=1)  # Eq. (12)
 
 
 def uniform_alpha(horizons, batch: int, dtype=torch.float32) -> Tensor:
@@ -116,7 +116,7 @@ def uniform_alpha(horizons, batch: int, dtype=torch.float32) -> Tensor:
 
 
 def fuse(per_horizon: Tensor, alpha: Tensor) -> Tensor:
-    """Fused chunk (B, H, D) = sum_h alpha[:, h, k] * per_horizon[:, h, k, :], Eq. (11).
+    """Fused chunk (B, H, D) = sum_h alpha[:, h, k] * per_horizon[:, h, k, :], Eq. (13).
 
     per_horizon (B, N, H, D) may hold anything at invalid (padded) slots: they carry alpha = 0
     and are zeroed before the sum, so even a NaN there cannot leak into the result.
@@ -128,7 +128,7 @@ def fuse(per_horizon: Tensor, alpha: Tensor) -> Tensor:
                          f"per_horizon, got {tuple(alpha.shape)}")
     valid = (alpha > 0).unsqueeze(-1)
     per_horizon = torch.where(valid, per_horizon, torch.zeros_like(per_horizon))
-    return (alpha.unsqueeze(-1) * per_horizon).sum(dim=1)  # Eq. (11)
+    return (alpha.unsqueeze(-1) * per_horizon).sum(dim=1)  # Eq. (13)
 
 
 class GateHead(nn.Module):
@@ -141,7 +141,7 @@ class GateHead(nn.Module):
 
     def __init__(self, width: int, noise: bool = True):
         super().__init__()
-        # No bias: one bias shared by all horizons cancels in the softmax of Eq. (10).
+        # No bias: one bias shared by all horizons cancels in the softmax of Eq. (12).
         self.logit = nn.Linear(width, 1, bias=False)
         self.noise_std = nn.Linear(width, 1) if noise else None
 
@@ -155,12 +155,12 @@ class GateHead(nn.Module):
 
 
 # ---------------------------------------------------------------------------------------
-# Losses (Eq. 12-15)
+# Losses (Eq. 14-17)
 # ---------------------------------------------------------------------------------------
 
 
 def interval_matrix(horizons) -> tuple[Tensor, Tensor]:
-    """The partition of the steps by the boundaries {0, h_1, ..., h_N} (Eq. 12).
+    """The partition of the steps by the boundaries {0, h_1, ..., h_N} (Eq. 14).
 
     Returns `steps` (N, H), row i the indicator of the steps of interval (h_{i-1}, h_i]
     divided by its size |S_i|, and `active` (N, N), row i True for the horizons h > h_{i-1}.
@@ -177,7 +177,7 @@ def interval_matrix(horizons) -> tuple[Tensor, Tensor]:
 
 
 def balance_loss(alpha: Tensor, horizons, eps: float = 1e-10, reduce_usage=None) -> Tensor:
-    """Horizon-utilisation balance loss L_bal, Eq. (12-14): a scalar >= 0.
+    """Horizon-utilisation balance loss L_bal, Eq. (14-16): a scalar >= 0.
 
     alpha (B, N, H). For each interval (h_{i-1}, h_i], the usage of each active horizon is its
     weight averaged over the batch and the interval's steps; CV^2 = Var / (Mean^2 + eps) uses the
@@ -187,13 +187,13 @@ def balance_loss(alpha: Tensor, horizons, eps: float = 1e-10, reduce_usage=None)
 
     `reduce_usage`, if given, maps this batch's usage (N intervals, N horizons) to the usage to
     use instead: under data parallelism, the mean over all ranks (see `train_toy.py`), so that
-    the "batch" of Eq. (12) is the global batch rather than one rank's shard.
+    the "batch" of Eq. (14) is the global batch rather than one rank's shard.
     """
     hs = check_horizons(horizons)
     check_tensor("alpha", alpha, 3)
     _check_alpha_like("alpha", alpha, hs)
     steps, active = (t.to(alpha.device) for t in interval_matrix(hs))
-    usage = steps.to(alpha.dtype) @ alpha.mean(dim=0).T  # Eq. (12): (interval i, horizon n)
+    usage = steps.to(alpha.dtype) @ alpha.mean(dim=0).T  # Eq. (14): (interval i, horizon n)
     if reduce_usage is not None:
         usage = reduce_usage(usage)
     n_act = active.sum(dim=1)
@@ -204,13 +204,13 @@ def balance_loss(alpha: Tensor, horizons, eps: float = 1e-10, reduce_usage=None)
     usage = usage * active
     mean = usage.sum(dim=1) / n_act
     var = (((usage - mean[:, None]) ** 2) * active).sum(dim=1) / (n_act - 1)
-    cv2 = var / (mean**2 + eps)  # Eq. (14)
-    return cv2.mean()  # Eq. (13)
+    cv2 = var / (mean**2 + eps)  # Eq. (16)
+    return cv2.mean()  # Eq. (15)
 
 
 def per_horizon_loss(error: Tensor, horizons) -> Tensor:
     """L^(h) for each horizon, (N,): the mean of an elementwise error (B, N, H, D) over the
-    batch, the first h_n steps and D. L_ind = per_horizon_loss(...).sum() (Eq. 15).
+    batch, the first h_n steps and D. L_ind = per_horizon_loss(...).sum() (Eq. 17).
 
     Entries at padded steps k >= h_n are ignored, whatever they hold.
     """
@@ -230,7 +230,7 @@ def implicit_step_weights(horizons, lambda_ind: float = 1.0) -> Tensor:
     on its per-step errors gets MoH's emphasis on early steps without MoH. Derivation: suppose
     every horizon makes the same error e_k at step k (k = 0 .. H-1), which is all a single
     horizon can do. L_mix averages the fused error over the H steps, and L^(h) averages it over
-    the first h steps (Eq. 15, `per_horizon_loss`), so
+    the first h steps (Eq. 17, `per_horizon_loss`), so
 
         L_mix + lambda_ind * sum_n L^(h_n) = sum_k e_k * ( 1/H + lambda_ind * sum_{n : h_n > k} 1/h_n ).
 

@@ -53,13 +53,13 @@ class PolicyConfig:
     context_tokens: int = 2
     """C, the number of tokens the observation is encoded into."""
     fusion: str = "gate"
-    """"gate" (Eq. 10, the paper) or "mean" (uniform weights over valid horizons, an ablation)."""
+    """"gate" (Eq. 12, the paper) or "mean" (uniform weights over valid horizons, an ablation)."""
     gate_noise: bool = True
     """Learnable noise on gate logits during training, as the authors' code does."""
     lambda_ind: float = 1.0
-    """lambda_ind of Eq. (15)."""
+    """lambda_ind of Eq. (17)."""
     lambda_bal: float = 1e-3
-    """lambda_bal of Eq. (15)."""
+    """lambda_bal of Eq. (17)."""
     reweight_as: tuple[int, ...] = ()
     """A horizon set whose implicit per-step weights (`moh.implicit_step_weights`) weight this
     policy's per-step errors: the paper's loss-reweighting ablation. () for none."""
@@ -101,9 +101,9 @@ class PolicyConfig:
 class Prediction(NamedTuple):
     """What `MoHPolicy.predict` returns for a batch."""
 
-    fused: Tensor  # (B, H, D) the MoH chunk, Eq. (11)
+    fused: Tensor  # (B, H, D) the MoH chunk, Eq. (13)
     per_horizon: Tensor  # (B, N, H, D) each horizon's chunk, 0 where k >= h
-    alpha: Tensor  # (B, N, H) gate weights, Eq. (10)
+    alpha: Tensor  # (B, N, H) gate weights, Eq. (12)
     disagreement: Tensor  # (B, H) d_k of Alg. 1, line 5
 
 
@@ -245,11 +245,11 @@ class MoHPolicy(nn.Module):
         """Per-horizon outputs (B, N, H, D), 0 where invalid, and gate weights alpha (B, N, H)."""
         execution = execution or self.execution_for(tokens.shape[0])
         z = self.hidden(kvs, tokens, execution)
-        out = torch.where(self.mask[None, :, :, None], self.action_out(z), torch.zeros(()))
+        out = torch.where(self.mask[None, :, :, None], self.action_out(z), torch.zeros(()))  # Eq. (11)
         if self.config.fusion == "mean":
             alpha = uniform_alpha(self.horizons, tokens.shape[0], z.dtype).to(z.device)
         else:
-            alpha = gate_softmax(self.gate(z), self.horizons)  # Eq. (10)
+            alpha = gate_softmax(self.gate(z), self.horizons)  # Eq. (12)
         return out, alpha
 
     # -- training ----------------------------------------------------------------------
@@ -257,7 +257,7 @@ class MoHPolicy(nn.Module):
     def loss(self, obs: Tensor, actions: Tensor, generator: torch.Generator | None = None,
              execution: str | None = None, noise: Tensor | None = None,
              tau: Tensor | None = None) -> tuple[Tensor, dict[str, Tensor]]:
-        """L = L_mix + lambda_ind * L_ind + lambda_bal * L_bal, Eq. (15), and each term by name.
+        """L = L_mix + lambda_ind * L_ind + lambda_bal * L_bal, Eq. (17), and each term by name.
 
         obs (B, obs_dim), actions (B, H, D). Flow: L2 on velocities, the fused *velocity* in
         L_mix; regression: L1 on actions. A single horizon gives L_ind = L_mix (both kept).
@@ -282,15 +282,15 @@ class MoHPolicy(nn.Module):
             tokens = self.query_tokens(B)
             target, error = actions, lambda e: e.abs()  # Eq. (8)
         per_h, alpha = self.mix(kvs, tokens, execution)
-        fused = fuse(per_h, alpha)  # Eq. (11)
+        fused = fuse(per_h, alpha)  # Eq. (13)
         step_w = torch.ones(H, 1).to(actions)
         if cfg.reweight_as:  # the loss-reweighting ablation: per-step weights of mean 1
             step_w = implicit_step_weights(cfg.reweight_as, cfg.lambda_ind).to(actions)[:, None]  # (H, 1)
         l_mix = (step_w * error(fused - target)).mean()
         l_h = per_horizon_loss(step_w * error(per_h - target[:, None]), self.horizons)
         l_ind = l_h.sum()
-        l_bal = balance_loss(alpha, self.horizons, reduce_usage=self.reduce_usage)  # Eq. (12-14)
-        total = l_mix + cfg.lambda_ind * l_ind + cfg.lambda_bal * l_bal  # Eq. (15)
+        l_bal = balance_loss(alpha, self.horizons, reduce_usage=self.reduce_usage)  # Eq. (14-16)
+        total = l_mix + cfg.lambda_ind * l_ind + cfg.lambda_bal * l_bal  # Eq. (17)
         return total, {"loss": total, "loss/mix": l_mix, "loss/ind": l_ind, "loss/bal": l_bal}
 
     forward = loss  # so that DistributedDataParallel, which hooks forward(), wraps the loss
@@ -315,7 +315,7 @@ class MoHPolicy(nn.Module):
             kvs = self.encode(obs)
             B, H, D = obs.shape[0], self.horizons[-1], self.config.act_dim
             if self.config.objective == "regression":
-                per_h, alpha = self.mix(kvs, self.query_tokens(B), execution)
+                per_h, alpha = self.mix(kvs, self.query_tokens(B), execution)  # Eq. (6): one pass
                 fused = fuse(per_h, alpha)
                 return Prediction(fused, per_h, alpha, disagreement(per_h, fused, alpha))
             if noise is None:
@@ -328,7 +328,7 @@ class MoHPolicy(nn.Module):
 
             def velocity(x: Tensor, tau: Tensor) -> Tensor:
                 per_v, alpha = self.mix(kvs, self.flow_tokens(x, tau), execution)
-                v = fuse(per_v, alpha)  # the fused velocity, Eq. (11)
+                v = fuse(per_v, alpha)  # the fused velocity, Eq. (13)
                 last["d"] = last["d"] + dt * disagreement(per_v, v, alpha)
                 last.update(x=x, per_v=per_v, alpha=alpha)
                 return v

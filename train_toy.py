@@ -207,7 +207,7 @@ def lr_at(step: int, cfg: Config) -> float:
 
 def train_policy(pcfg: PolicyConfig, obs: torch.Tensor, chunks: torch.Tensor, cfg: Config, seed: int,
                  name: str, world: distributed.World | None = None) -> MoHPolicy:
-    """AdamW on L = L_mix + L_ind + 1e-3 L_bal (Eq. 15) over random minibatches of normalized chunks.
+    """AdamW on L = L_mix + L_ind + 1e-3 L_bal (Eq. 17) over random minibatches of normalized chunks.
 
     Every rank draws the same global batch (indices, flow noise and tau) from the seeded
     generator and trains on its own rows of it, so R ranks take exactly the steps one process

@@ -9,8 +9,9 @@ finite = st.floats(-50, 50, allow_nan=False, width=32)
 
 @st.composite
 def horizon_sets(draw, max_h: int = 12, max_n: int = 5):
-    """A horizon set h_1 < ... < h_N, as a tuple of ints."""
-    hs = draw(st.lists(st.integers(1, max_h), min_size=1, max_size=max_n, unique=True))
+    """A horizon set h_1 <= ... <= h_N, as a tuple of ints; one in four repeats a horizon (the
+    identical-horizon ablation), the rest are strictly increasing."""
+    hs = draw(st.lists(st.integers(1, max_h), min_size=1, max_size=max_n, unique=draw(st.integers(0, 3)) > 0))
     return tuple(sorted(hs))
 
 

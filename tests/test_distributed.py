@@ -1,6 +1,6 @@
 """Data-parallel training (issue: torchrun), checked against one process: with global balance
 statistics, R ranks each holding a shard take exactly the step one process takes on the whole
-batch (the balance loss of section "Mixture of Horizons", Eq. 12-14, sees the global batch)."""
+batch (the balance loss of section "Mixture of Horizons", Eq. 14-16, sees the global batch)."""
 
 import torch
 import torch.distributed as dist

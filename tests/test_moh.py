@@ -1,7 +1,7 @@
-"""Spec of `moh.py`: the paper's section "Mixture of Horizons" (Eq. 9-15).
+"""Spec of `moh.py`: the paper's section "Mixture of Horizons" (Eq. 9-17).
 
-Action chunk rearrangement (the horizon mask), the gated mixture (Eq. 10-11), the balance loss
-(Eq. 12-14) and the per-horizon losses of Eq. (15), each against a slow loop reference.
+Action chunk rearrangement (the horizon mask), the gated mixture (Eq. 12-13), the balance loss
+(Eq. 14-16) and the per-horizon losses of Eq. (17), each against a slow loop reference.
 """
 
 import math
@@ -11,8 +11,8 @@ import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
-from moh import (balance_loss, check_horizons, fuse, gate_softmax, horizon_mask,
-                 horizons_from_stride, per_horizon_loss, uniform_alpha)
+from moh import (balance_loss, check_horizons, fuse, gate_softmax, horizon_mask, horizons_from_stride,
+                 implicit_step_weights, per_horizon_loss, uniform_alpha)
 from strategies import action_chunks, gate_logits, horizon_problems, horizon_sets
 
 # -- slow, obviously correct references --------------------------------------------------
@@ -38,7 +38,7 @@ def loop_balance_loss(alpha, horizons, eps=1e-10):
     for i in range(1, len(bounds)):
         steps = range(bounds[i - 1], bounds[i])  # 0-based indices of (h_{i-1}, h_i]
         active = [n for n, h in enumerate(horizons) if h > bounds[i - 1]]
-        if len(active) < 2:
+        if len(active) < 2 or not steps:  # one horizon, or the empty interval of a repeat
             continue
         usage = [sum(float(alpha[b, n, k]) for b in range(B) for k in steps) / (B * len(steps))
                  for n in active]
@@ -74,7 +74,7 @@ def test_paper_default_horizon_set():
     assert horizons_from_stride(30, 3) == (3, 6, 9, 12, 15, 18, 21, 24, 27, 30)
 
 
-# -- the gate (Eq. 10) -------------------------------------------------------------------
+# -- the gate (Eq. 12) -------------------------------------------------------------------
 
 
 @given(st.data())
@@ -109,7 +109,7 @@ def test_uniform_alpha_is_one_over_active_count():
     assert torch.equal(alpha[1, :, 2], torch.tensor([0.0, 1.0]))
 
 
-# -- the fusion (Eq. 11) -----------------------------------------------------------------
+# -- the fusion (Eq. 13) -----------------------------------------------------------------
 
 
 @given(horizon_problems())
@@ -145,7 +145,7 @@ def test_fusion_of_agreeing_horizons_is_the_common_prediction(data):
     torch.testing.assert_close(fuse(per_h, alpha), common, rtol=1e-5, atol=1e-4)
 
 
-# -- the balance loss (Eq. 12-14) --------------------------------------------------------
+# -- the balance loss (Eq. 14-16) --------------------------------------------------------
 
 
 @given(horizon_problems())
@@ -182,7 +182,7 @@ def test_balance_loss_of_a_single_horizon_is_zero_with_a_graph():
     assert loss.item() == 0.0 and logits.grad is not None
 
 
-# -- per-horizon losses (Eq. 15) ---------------------------------------------------------
+# -- per-horizon losses (Eq. 17) ---------------------------------------------------------
 
 
 @given(st.data())
@@ -193,6 +193,35 @@ def test_per_horizon_loss_averages_the_first_h_steps_only(data):
     err_padded = err.clone()
     err_padded[:, ~horizon_mask(hs)] = float("nan")
     torch.testing.assert_close(per_horizon_loss(err_padded, hs), ref, rtol=1e-5, atol=1e-5)
+
+
+@given(st.data(), st.floats(0.0, 3.0))
+def test_implicit_step_weights_reproduce_the_moh_objective_when_all_horizons_agree(data, lam):
+    """The derivation in implicit_step_weights' docstring, checked: if every horizon makes the
+    same per-step error, L_mix + lam * L_ind equals the reweighted mean error times (1 + lam N)."""
+    hs = data.draw(horizon_sets())
+    B, N, H, D = 2, len(hs), hs[-1], 2
+    err = data.draw(action_chunks((B, H, D))).abs()
+    moh_objective = err.mean() + lam * per_horizon_loss(err[:, None].expand(B, N, H, D), hs).sum()
+    w = implicit_step_weights(hs, lam)
+    reweighted = (w[:, None] * err).mean() * (1 + lam * N)
+    torch.testing.assert_close(reweighted, moh_objective, rtol=1e-4, atol=1e-4)
+    assert w.mean().item() == pytest.approx(1.0, abs=1e-5)
+    assert (w[1:] <= w[:-1] + 1e-6).all(), "later steps never weigh more than earlier ones"
+
+
+def test_implicit_step_weights_of_the_paper_set_favour_the_first_three_steps():
+    w = implicit_step_weights(horizons_from_stride(30, 3))
+    assert w[:3].tolist() == pytest.approx([2.7536] * 3, abs=1e-3) and w[-3:].tolist() == pytest.approx([0.1818] * 3, abs=1e-3)
+    torch.testing.assert_close(implicit_step_weights((30,)), torch.ones(30))  # one horizon: unweighted
+
+
+def test_a_repeated_horizon_adds_no_interval_to_the_balance_loss():
+    hs = (30,) * 3
+    alpha = gate_softmax(torch.tensor([[[2.0] * 30, [0.0] * 30, [0.0] * 30]]), hs)
+    usage = alpha.mean(dim=(0, 2))
+    expected = usage.var() / usage.mean() ** 2  # one interval (0, 30] with three active copies
+    torch.testing.assert_close(balance_loss(alpha, hs), expected)
 
 
 # -- bad input ---------------------------------------------------------------------------
@@ -222,3 +251,5 @@ def test_shape_and_finiteness_errors_name_the_argument():
         balance_loss(torch.zeros(1, 2, 5), hs)
     with pytest.raises(ValueError, match="error"):
         per_horizon_loss(torch.zeros(1, 2, 4), hs)
+    with pytest.raises(ValueError, match="lambda_ind"):
+        implicit_step_weights(hs, -1.0)

@@ -1,5 +1,5 @@
 """Spec of `policy.py`: the shared action transformer of section "Mixture of Horizons"
-(action chunk rearrangement, horizon-specific attention masks, gated mixture, Eq. 9-15)
+(action chunk rearrangement, horizon-specific attention masks, gated mixture, Eq. 9-17)
 and the flow and one-step (pi_reg, appendix "Design of pi_reg") policies built on it."""
 
 import pytest
@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from torch.nn import functional as F
 
+from flow import interpolate, target_velocity
 from policy import MoHPolicy, PolicyConfig
 from strategies import horizon_sets
 
@@ -165,6 +166,37 @@ def test_short_training_lowers_every_loss_term(objective):
         assert after[name] < before[name], f"{name}: {before[name]:.4f} -> {after[name]:.4f}"
 
 
+@pytest.mark.parametrize("execution", ["padded", "packed"])
+def test_identical_horizons_predict_identical_chunks(execution):
+    """A shared transformer gives every copy of a repeated horizon the same input: the paper's
+    identical-horizon ablation is an ensemble of one model, whatever the gate does."""
+    policy = make_policy((4, 4, 4), execution=execution)
+    pred = policy.predict(torch.randn(3, OBS), generator=torch.Generator().manual_seed(0))
+    for n in (1, 2):
+        torch.testing.assert_close(pred.per_horizon[:, n], pred.per_horizon[:, 0], rtol=0, atol=1e-6)
+    torch.testing.assert_close(pred.fused, pred.per_horizon[:, 0], rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("objective", ["flow", "regression"])
+def test_reweighted_loss_weights_each_step_error(objective):
+    from moh import implicit_step_weights
+
+    plain, weighted = make_policy((6,), objective), make_policy((6,), objective, reweight_as=(2, 4, 6))
+    weighted.load_state_dict(plain.state_dict())
+    obs, actions = torch.randn(4, OBS), torch.randn(4, 6, ACT)
+    noise, tau = torch.randn(4, 6, ACT), torch.rand(4)
+    if objective == "flow":
+        tokens, target = plain.flow_tokens(interpolate(noise, actions, tau), tau), target_velocity(noise, actions)
+    else:
+        tokens, target = plain.query_tokens(4), actions
+    per_h, _ = plain.mix(plain.encode(obs), tokens)
+    err = (per_h[:, 0] - target).square() if objective == "flow" else (per_h[:, 0] - target).abs()
+    w = implicit_step_weights((2, 4, 6))[None, :, None]
+    _, terms = weighted.loss(obs, actions, noise=noise, tau=tau)
+    torch.testing.assert_close(terms["loss/mix"], (w * err).mean(), rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(terms["loss/ind"], (w * err).mean(), rtol=1e-5, atol=1e-6)
+
+
 def test_policy_errors_name_the_argument():
     with pytest.raises(ValueError, match="objective"):
         PolicyConfig(obs_dim=OBS, act_dim=ACT, objective="diffusion")
@@ -172,6 +204,10 @@ def test_policy_errors_name_the_argument():
         PolicyConfig(obs_dim=OBS, act_dim=ACT, horizons=(4, 2))
     with pytest.raises(ValueError, match="execution"):
         PolicyConfig(obs_dim=OBS, act_dim=ACT, execution="fast")
+    with pytest.raises(ValueError, match="reweight_as"):
+        PolicyConfig(obs_dim=OBS, act_dim=ACT, horizons=(6,), reweight_as=(2, 4))
+    with pytest.raises(ValueError, match="lambda_bal"):
+        PolicyConfig(obs_dim=OBS, act_dim=ACT, lambda_bal=-1.0)
     policy = make_policy((2, 4))
     with pytest.raises(ValueError, match="obs"):
         policy.predict(torch.randn(2, OBS + 1))

@@ -90,6 +90,20 @@ def test_a_mismatched_checkpoint_is_refused_naming_what_differs(tmp_path):
         tt.load_checkpoint(path, tt.train_key(pcfg, cfg, 0))
 
 
+def test_a_checkpoint_written_before_a_policy_field_existed_loads_as_its_default(tmp_path):
+    cfg, pcfg, obs, chunks, stats = tiny_setup()
+    policy = tt.train_policy(pcfg, obs, chunks, cfg, seed=0, name="x")
+    old_key = tt.train_key(pcfg, cfg, 0)
+    del old_key["policy"]["reweight_as"]  # as written before the field was added
+    path = tmp_path / "old.pt"
+    tt.save_checkpoint(path, old_key, policy, stats)
+    loaded, _ = tt.load_checkpoint(path, tt.train_key(pcfg, cfg, 0))
+    assert all(torch.equal(v, policy.state_dict()[k]) for k, v in loaded.state_dict().items())
+    other = PolicyConfig(**{**pcfg.to_dict(), "horizons": (3, 6), "reweight_as": (3, 6)})
+    with pytest.raises(tt.CheckpointError, match="policy"):
+        tt.load_checkpoint(path, tt.train_key(other, cfg, 0))
+
+
 def test_a_corrupted_checkpoint_is_refused_with_a_clear_message(tmp_path):
     cfg, pcfg, *_ = tiny_setup()
     path = tmp_path / "bad.pt"
@@ -116,6 +130,15 @@ def test_chunks_past_the_episode_end_repeat_the_last_action_relative_to_the_star
     last = torch.from_numpy(ep.actions[-1] - ep.observations[-1, :2])
     torch.testing.assert_close(chunks[-1], last.expand(30, -1))
     torch.testing.assert_close(chunks[0, 1], torch.from_numpy(ep.actions[1] - ep.observations[0, :2]))
+    torch.testing.assert_close(tt.build_dataset([ep], 50)[1][:, :30], chunks)  # longer chunks extend, never shift
+
+
+def test_every_study_policy_has_a_distinct_checkpoint_name():
+    names = [n for n, _ in tt.POLICIES] + list(tt.studies.STUDY_POLICIES)
+    cfg = tt.Config(out="o", ckpt_dir="c")
+    assert len({tt.checkpoint_path(n, cfg, 0) for n in names}) == len(names)
+    for study, needs in tt.studies.NEEDS.items():
+        assert study in tt.studies.STUDIES and all(tt.policy_spec(n)["horizons"] for n, _ in needs)
 
 
 @pytest.mark.parametrize("args, message", [(["--train-steps", "-1"], "--train-steps"),
@@ -155,7 +178,16 @@ def test_every_study_runs_in_quick_mode_and_writes_its_table(tmp_path):
     assert all(r["throughput"] == 1.0 for r in ate if r["execution"] == "ate")
     assert [r["name"] for r in res["studies"]["regression"]["runs"]] == ["pi_reg H=10", "pi_reg H=30", "pi_reg MoH{3..30}"]
     assert len(list(tmp_path.glob("checkpoints/regression-*.pt"))) == 3
-    assert (tmp_path / "fig_study_dynamic.png").exists() and (tmp_path / "fig_study_thresholds.png").exists()
+    for study in ("ablations", "density", "max-horizon"):
+        runs = res["studies"][study]["runs"]
+        assert len(runs) == 6 and all(r["execution"] == "fixed" for r in runs), study
+    assert res["studies"]["ablations"]["runs"][1]["horizons"] == [30] * 10
+    assert [r["horizons"][-1] for r in res["studies"]["max-horizon"]["runs"]] == [10, 10, 30, 30, 50, 50]
+    assert [len(r["horizons"]) for r in res["studies"]["density"]["runs"]] == [1, 3, 6, 10, 15, 30]
+    gate = res["studies"]["gate-weights"]["rows"]
+    assert len(gate) == 2 * len(toy_env.TASKS) and all(sum(r["weights_pct"]) == pytest.approx(100) for r in gate)
+    for fig in ("dynamic", "thresholds", "gate_weights"):
+        assert (tmp_path / f"fig_study_{fig}.png").exists(), fig
 
 
 def test_an_unknown_study_is_a_one_line_error():
