@@ -1,8 +1,10 @@
-"""The paper's analyses rerun on the toy: `python train_toy.py --study NAME [NAME ...]`.
+"""The paper's analyses rerun on the toy: `python train_toy.py --study NAME [NAME ...]` or `--study all`.
 
 Reading order: after `train_toy.py`, which builds the models these studies reuse. Each study
-takes the trained policies of the default run (same checkpoints wherever configs coincide) and
-returns a markdown table, a JSON record and, where it helps, a figure. Implemented so far:
+takes trained policies (the default run's checkpoints wherever configs coincide, and the
+variants of STUDY_POLICIES otherwise) and returns a markdown table, a JSON record and, where it
+helps, a figure. Policies missing from the checkpoints are trained up front, `--jobs` at a time
+(see `train_toy.pretrain`); fixed-execution rollouts are evaluated once and shared by the studies.
 
 - `dynamic` (section "Effect of Dynamic Inference", Fig. dynamic): success against throughput for
   Algorithm 1 at several r, beside fixed prefixes of 5, 10 and 15 actions;
@@ -15,7 +17,14 @@ returns a markdown table, a JSON record and, where it helps, a figure. Implement
   single horizon H = 30 and MoH {3, ..., 30}, each with fixed 5-step execution and with CogACT's
   adaptive temporal ensemble (alpha = 0.1, the last K = 2 chunks, one action per policy call);
 - `regression` (the pi_reg rows of Table 1): the single horizons 10 and 30 against MoH
-  {3, ..., 30}, all trained as one-step L1 regression policies (the other settings unchanged).
+  {3, ..., 30}, all trained as one-step L1 regression policies (the other settings unchanged);
+- `ablations` (Table ablation_fusion): H = 30; ten identical horizons; the single horizon with
+  MoH's implicit step weights (`moh.implicit_step_weights`); average fusion; no L_bal; full MoH;
+- `density` (Table ablation_horizon_gap): H_max = 30 with strides 10, 5, 3, 2, 1;
+- `max-horizon` (Table effect_max_horizon): ten horizon groups up to H_max = 10, 30, 50, each
+  beside the single horizon H_max;
+- `gate-weights` (Table weight_stats and the L_bal figure of the appendix): the mean gate weight
+  per horizon over the first 3 steps of the executed chunks, per task, with and without L_bal.
 """
 
 from __future__ import annotations
