@@ -21,6 +21,7 @@ import dataclasses
 import inspect
 import json
 import math
+import multiprocessing
 import sys
 import time
 from dataclasses import dataclass, field
@@ -261,6 +262,11 @@ def train_key(pcfg: PolicyConfig, cfg: Config, seed: int) -> dict:
     return {"policy": pcfg.to_dict(), "seed": seed, **{f: getattr(cfg, f) for f in fields}}
 
 
+def for_objective(cfg: Config, objective: str | None) -> Config:
+    """cfg with another objective (None keeps --objective), e.g. for the regression study."""
+    return dataclasses.replace(cfg, objective=objective or cfg.objective)
+
+
 def checkpoint_path(name: str, cfg: Config, seed: int) -> Path:
     slug = name.replace("{", "-").replace("}", "").replace(",", "-").replace("..", "to").replace("=", "")
     return Path(cfg.ckpt_dir) / f"{cfg.objective}-{slug.replace(' ', '-')}-seed{seed}.pt"
@@ -291,7 +297,7 @@ def _train_in_worker(job) -> tuple[str, int, float]:
     name, seed, objective, cfg, data = job
     torch.set_num_threads(max(1, cfg.threads // cfg.jobs))
     t0 = time.perf_counter()
-    get_policy(name, policy_spec(name), dataclasses.replace(cfg, objective=objective or cfg.objective), seed, *data)
+    get_policy(name, policy_spec(name), for_objective(cfg, objective), seed, *data)
     return name, seed, time.perf_counter() - t0
 
 
@@ -300,13 +306,11 @@ def pretrain(jobs: list[tuple], cfg: Config, data: tuple) -> None:
     time in worker processes, longest first; the caller then loads them from their checkpoints.
     A worker runs threads // jobs torch threads, so its weights can differ from an in-process
     training's in the last float bits (the checkpoint key does not include threads)."""
-    todo = [j for j in jobs if not checkpoint_path(j[0], dataclasses.replace(cfg, objective=j[2] or cfg.objective),
-                                                   j[1]).exists()]
+    todo = [(name, seed, objective) for name, seed, objective in jobs
+            if not checkpoint_path(name, for_objective(cfg, objective), seed).exists()]
     if cfg.jobs < 2 or len(todo) < 2:
         return  # trained in-process when first used
     todo.sort(key=lambda j: -sum(policy_spec(j[0])["horizons"]))  # token count ~ training cost
-    import multiprocessing
-
     t0 = time.perf_counter()
     with multiprocessing.get_context("spawn").Pool(cfg.jobs) as pool:
         for i, (name, seed, el) in enumerate(pool.imap_unordered(_train_in_worker, [(*j, cfg, data) for j in todo])):
@@ -359,8 +363,7 @@ def main(argv: list[str] | None = None) -> dict:
             raise SystemExit("error: --study runs in one process, not under torchrun")
 
         def trained(name: str, seed: int, objective: str | None = None) -> MoHPolicy:
-            run_cfg = dataclasses.replace(cfg, objective=objective or cfg.objective)
-            return get_policy(name, policy_spec(name), run_cfg, seed, obs_n, chunks_n, stats)[0]
+            return get_policy(name, policy_spec(name), for_objective(cfg, objective), seed, obs_n, chunks_n, stats)[0]
 
         return studies.run(cfg, tasks, eval_seeds, by_task, trained, stats, t_start, log,
                            pretrain=lambda jobs: pretrain(jobs, cfg, (obs_n, chunks_n, stats)))

@@ -212,7 +212,8 @@ def test_implicit_step_weights_reproduce_the_moh_objective_when_all_horizons_agr
 
 def test_implicit_step_weights_of_the_paper_set_favour_the_first_three_steps():
     w = implicit_step_weights(horizons_from_stride(30, 3))
-    assert w[:3].tolist() == pytest.approx([2.7536] * 3, abs=1e-3) and w[-3:].tolist() == pytest.approx([0.1818] * 3, abs=1e-3)
+    assert w[:3].tolist() == pytest.approx([2.7536] * 3, abs=1e-3)  # (1/30 + (1/3)(1 + ... + 1/10)) * 30/11
+    assert w[-3:].tolist() == pytest.approx([0.1818] * 3, abs=1e-3)  # (1/30 + 1/30) * 30/11
     torch.testing.assert_close(implicit_step_weights((30,)), torch.ones(30))  # one horizon: unweighted
 
 
