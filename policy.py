@@ -172,6 +172,9 @@ class MoHPolicy(nn.Module):
         W, H, D = cfg.width, cfg.horizons[-1], cfg.act_dim
         self.horizons = cfg.horizons
         self.register_buffer("mask", horizon_mask(cfg.horizons), persistent=False)  # (N, H)
+        # Per-step loss weights (H, 1): 1, or the loss-reweighting ablation's (mean 1).
+        weights = implicit_step_weights(cfg.reweight_as, cfg.lambda_ind) if cfg.reweight_as else torch.ones(H)
+        self.register_buffer("step_weights", weights[:, None], persistent=False)
         self.obs_encoder = nn.Sequential(nn.Linear(cfg.obs_dim, W), nn.GELU(),
                                          nn.Linear(W, cfg.context_tokens * W))
         self.pos = nn.Parameter(torch.randn(H, W) * 0.02)
@@ -283,9 +286,7 @@ class MoHPolicy(nn.Module):
             target, error = actions, lambda e: e.abs()  # Eq. (8)
         per_h, alpha = self.mix(kvs, tokens, execution)
         fused = fuse(per_h, alpha)  # Eq. (13)
-        step_w = torch.ones(H, 1).to(actions)
-        if cfg.reweight_as:  # the loss-reweighting ablation: per-step weights of mean 1
-            step_w = implicit_step_weights(cfg.reweight_as, cfg.lambda_ind).to(actions)[:, None]  # (H, 1)
+        step_w = self.step_weights.to(actions)
         l_mix = (step_w * error(fused - target)).mean()
         l_h = per_horizon_loss(step_w * error(per_h - target[:, None]), self.horizons)
         l_ind = l_h.sum()
