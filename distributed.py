@@ -80,5 +80,9 @@ def mean_over_ranks(usage: Tensor) -> Tensor:
 
 
 def close(world: World) -> None:
+    """Leave the process group together: without the barrier a rank that tears gloo down while
+    a peer is still finishing can abort ("terminate called without an active exception"; seen
+    about once in 20 runs of tests/test_distributed.py)."""
     if world.size > 1 and dist.is_initialized():
+        dist.barrier()
         dist.destroy_process_group()

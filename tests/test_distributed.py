@@ -26,11 +26,11 @@ def rank_main(rank, world_size, init_file, out_file, balance_stats):
     dist.init_process_group("gloo", init_method=f"file://{init_file}", rank=rank, world_size=world_size)
     cfg, pcfg, obs, chunks = setup()
     cfg.balance_stats = balance_stats
-    policy = tt.train_policy(pcfg, obs, chunks, cfg, seed=0, name="ddp",
-                             world=distributed.World(rank=rank, size=world_size))
+    world = distributed.World(rank=rank, size=world_size)
+    policy = tt.train_policy(pcfg, obs, chunks, cfg, seed=0, name="ddp", world=world)
     if rank == 0:
         torch.save(policy.state_dict(), out_file)
-    dist.destroy_process_group()
+    distributed.close(world)
 
 
 def ddp_step(tmp_path, balance_stats):
