@@ -154,6 +154,25 @@ def horizon_figure(runs: list[dict], tasks: list[str], path) -> None:
     save_figure(fig, path)
 
 
+def tasks_figure(path, seed: int = 100_000) -> None:
+    """One frame of every toy task at the start of episode `seed`, with its expert's path."""
+    import toy_env
+
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(toy_env.TASKS), figsize=(2.6 * len(toy_env.TASKS), 2.8))
+    for ax, task in zip(axes, toy_env.TASKS):
+        env = toy_env.make(task, render_mode="rgb_array")
+        env.reset(seed=seed)
+        ax.imshow(env.render(), extent=(0, toy_env.SIZE, 0, toy_env.SIZE))
+        episode, _ = toy_env.run_expert(task, seed)
+        xy = (episode.observations[:, toy_env.AGENT_XY] + 1) * toy_env.SIZE / 2
+        ax.plot(xy[:, 0], xy[:, 1], "-", color="C3", lw=1)
+        ax.set_title(f"{task} ({len(episode.actions)} steps)", fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    save_figure(fig, path)
+
+
 def dynamic_figure(runs: list[dict], path) -> None:
     """Average success against throughput: dynamic inference at each r, and fixed prefixes."""
     plt = pyplot()
@@ -205,9 +224,23 @@ def paste_into_readme(readme: str | Path, marker: str, text: str) -> None:
     write_text(path, f"{head}{start}\n{text.strip()}\n{end}{tail}")
 
 
+def documents_with(marker: str, root: str | Path = ".") -> list[Path]:
+    """README.md and the pages of docs/ that hold `<!-- marker:start -->`."""
+    root = Path(root)
+    pages = [root / "README.md", *sorted((root / "docs").glob("*.md"))]
+    return [p for p in pages if p.exists() and f"<!-- {marker}:start -->" in p.read_text()]
+
+
 if __name__ == "__main__":
     import sys
 
     if len(sys.argv) != 3:
-        raise SystemExit("usage: python report.py MARKER FILE  (pastes FILE into README.md between the markers)")
-    paste_into_readme("README.md", sys.argv[1], Path(sys.argv[2]).read_text())
+        raise SystemExit("usage: python report.py MARKER FILE  (pastes FILE between the markers, in README.md "
+                         "or whichever page of docs/ holds them)")
+    marker, source = sys.argv[1], Path(sys.argv[2]).read_text()
+    pages = documents_with(marker)
+    if not pages:
+        raise SystemExit(f"error: no page of README.md or docs/ holds the marker {marker!r}")
+    for page in pages:
+        paste_into_readme(page, marker, source)
+        print(f"pasted {sys.argv[2]} into {page} ({marker})")

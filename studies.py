@@ -4,7 +4,7 @@ Reading order: after `train_toy.py`, which builds the models these studies reuse
 takes trained policies (the default run's checkpoints wherever configs coincide, and the
 variants of STUDY_POLICIES otherwise) and returns a markdown table, a JSON record and, where it
 helps, a figure. Policies missing from the checkpoints are trained up front, `--jobs` at a time
-(see `train_toy.pretrain`); fixed-execution rollouts are evaluated once and shared by the studies.
+(see `training.Trainer.pretrain`); fixed-execution rollouts are evaluated once and shared by the studies.
 
 - `dynamic` (section "Effect of Dynamic Inference", Fig. dynamic): success against throughput for
   Algorithm 1 at several r, beside fixed prefixes of 5, 10 and 15 actions;
@@ -41,6 +41,7 @@ import torch
 
 import report
 import toy_env
+import training
 from moh import horizons_from_stride
 from rollout import NormalizedPolicy, evaluate, run_record
 
@@ -294,18 +295,18 @@ NEEDS = {"dynamic": [(DENSE, None)], "l1-error": [(n, None) for n in SINGLES], "
          "max-horizon": [(n, None) for _, n in MAX_HORIZON], "gate-weights": [(DENSE, None), (NO_BAL, None)]}
 
 
-def run(cfg, tasks, eval_seeds, by_task, get_policy, stats, t_start, log, pretrain=None) -> dict:
-    """`--study`: each study of cfg.study on the (cached or trained) policies; writes results.md
-    and results.json (under the key "studies") to cfg.out. `pretrain`, if given, first trains
-    every needed policy that has no checkpoint yet (train_toy.py does it `--jobs` at a time)."""
+def run(cfg, tasks: list[str], eval_seeds: list[int], by_task: dict, trainer: training.Trainer,
+        t_start: float) -> dict:
+    """`--study`: each study of cfg.study on the policies `trainer` loads or trains; writes
+    results.md and results.json (under the key "studies") to cfg.out. Every needed policy that
+    has no checkpoint yet is trained first, `--jobs` at a time (`training.Trainer.pretrain`)."""
     cache: dict = {}
-    if pretrain is not None:
-        pretrain(list(dict.fromkeys((name, seed, objective) for study in cfg.study
-                                    for name, objective in NEEDS[study] for seed in cfg.seeds)))
+    trainer.pretrain(list(dict.fromkeys((name, seed, objective) for study in cfg.study
+                                        for name, objective in NEEDS[study] for seed in cfg.seeds)))
 
     def policy(name: str, seed: int, objective: str | None = None) -> NormalizedPolicy:
         if (name, seed, objective) not in cache:
-            cache[name, seed, objective] = NormalizedPolicy(get_policy(name, seed, objective), stats)
+            cache[name, seed, objective] = NormalizedPolicy(trainer.get(name, seed, objective)[0], trainer.stats)
         return cache[name, seed, objective]
 
     out = Path(cfg.out)
@@ -316,12 +317,12 @@ def run(cfg, tasks, eval_seeds, by_task, get_policy, stats, t_start, log, pretra
         t0 = time.perf_counter()
         md, records[name] = STUDIES[name](ctx)
         sections.append(md)
-        log("study", name=name, elapsed_s=time.perf_counter() - t0)
+        trainer.log("study", name=name, elapsed_s=time.perf_counter() - t0)
     wall = time.perf_counter() - t_start
     md = "\n".join(sections) + f"\nwall time: {wall:.0f} s\n"
     print("\n" + md, flush=True)
     report.write_text(out / "results.md", md)
     result = {"config": dataclasses.asdict(cfg), "tasks": tasks, "wall_seconds": wall, "studies": records}
     report.write_json(out / "results.json", result)
-    log("done", out=str(out), wall_s=wall)
+    trainer.log("done", out=str(out), wall_s=wall)
     return result

@@ -20,8 +20,6 @@ import ast
 import dataclasses
 import inspect
 import json
-import math
-import multiprocessing
 import sys
 import time
 from dataclasses import dataclass, field
@@ -33,12 +31,11 @@ import distributed
 import report
 import studies
 import toy_env
-from checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from checkpoints import CheckpointError
 from data import build_dataset, data_stats
-from flow import sample_tau
 from moh import horizons_from_stride
-from policy import MoHPolicy, PolicyConfig
 from rollout import NormalizedPolicy, evaluate, run_record
+from training import Log, Trainer
 
 # ---------------------------------------------------------------------------------------
 # Configuration
@@ -137,12 +134,8 @@ POLICIES = [("H=10", (10,)), ("H=20", (20,)), ("H=30", (30,)),
             ("MoH{10,20,30}", (10, 20, 30)), ("MoH{3..30}", horizons_from_stride(30, 3))]
 
 
-def policy_spec(name: str) -> dict:
-    """The PolicyConfig settings of a named policy: the default run's, or a study's."""
-    specs = {**{n: {"horizons": hs} for n, hs in POLICIES}, **studies.STUDY_POLICIES}
-    if name not in specs:
-        raise ValueError(f"policy: expected one of {list(specs)}, got {name!r}")
-    return specs[name]
+# Every policy a run can train by name: the default run's and the studies' variants.
+SPECS = {**{n: {"horizons": hs} for n, hs in POLICIES}, **studies.STUDY_POLICIES}
 
 
 def _field_docs(cls) -> dict[str, str]:
@@ -182,161 +175,24 @@ def parse_config(argv: list[str] | None = None) -> Config:
     return cfg
 
 
-WORLD = distributed.World()  # this process's place under torchrun (a world of one otherwise)
-
-
-def log(phase: str, **kv) -> None:
-    """One greppable progress line of key=value pairs (rank 0 only)."""
-    if not WORLD.main:
-        return
-    parts = [f"phase={phase}"] + [f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in kv.items()]
-    print(" ".join(parts), flush=True)
-
-
-# ---------------------------------------------------------------------------------------
-# Training
-# ---------------------------------------------------------------------------------------
-
-
-def lr_at(step: int, cfg: Config) -> float:
-    """Linear warm-up, then cosine decay to min_lr (the authors' schedule)."""
-    if step < cfg.warmup_steps:
-        return cfg.lr * (step + 1) / cfg.warmup_steps
-    frac = (step - cfg.warmup_steps) / max(1, cfg.train_steps - cfg.warmup_steps)
-    return cfg.min_lr + 0.5 * (cfg.lr - cfg.min_lr) * (1 + math.cos(math.pi * frac))
-
-
-def train_policy(pcfg: PolicyConfig, obs: torch.Tensor, chunks: torch.Tensor, cfg: Config, seed: int,
-                 name: str, world: distributed.World | None = None) -> MoHPolicy:
-    """AdamW on L = L_mix + L_ind + 1e-3 L_bal (Eq. 17) over random minibatches of normalized chunks.
-
-    Every rank draws the same global batch (indices, flow noise and tau) from the seeded
-    generator and trains on its own rows of it, so R ranks take exactly the steps one process
-    takes on the whole batch (gate noise aside: it is drawn per rank).
-    """
-    world = world or WORLD
-    torch.manual_seed(seed)
-    policy = MoHPolicy(pcfg)
-    model = policy
-    if world.size > 1:
-        if cfg.balance_stats == "global":
-            policy.reduce_usage = distributed.mean_over_ranks
-        model = torch.nn.parallel.DistributedDataParallel(policy, find_unused_parameters=pcfg.fusion == "mean")
-    opt = torch.optim.AdamW(policy.parameters(), lr=cfg.lr, betas=(0.9, 0.95), weight_decay=cfg.weight_decay)
-    gen = torch.Generator().manual_seed(seed)
-    H, rows = pcfg.horizons[-1], world.shard(cfg.batch_size)
-    t0, every = time.perf_counter(), max(1, cfg.train_steps // 5)
-    policy.train()
-    for step in range(cfg.train_steps):
-        for group in opt.param_groups:
-            group["lr"] = lr_at(step, cfg)
-        idx = torch.randint(len(obs), (cfg.batch_size,), generator=gen)
-        flow = {}
-        if pcfg.objective == "flow":  # drawn here, in the order policy.loss would draw them
-            flow["noise"] = torch.randn((cfg.batch_size, H, pcfg.act_dim), generator=gen)[rows]
-            flow["tau"] = sample_tau(cfg.batch_size, gen)[rows]
-        loss, terms = model(obs[idx[rows]], chunks[idx[rows], :H], **flow)
-        if not torch.isfinite(loss):
-            raise FloatingPointError(f"{name}: loss became {loss.item()} at step {step}")
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.grad_clip)
-        opt.step()
-        if (step + 1) % every == 0 or step + 1 == cfg.train_steps:
-            el = time.perf_counter() - t0
-            log("train", run=name, seed=seed, step=f"{step + 1}/{cfg.train_steps}",
-                **{k: v.item() for k, v in terms.items()}, elapsed_s=el,
-                eta_s=el / (step + 1) * (cfg.train_steps - step - 1))
-    return policy.eval()
-
-
-# ---------------------------------------------------------------------------------------
-# Checkpoints (see checkpoints.py): keyed by everything that determines the weights
-# ---------------------------------------------------------------------------------------
-
-
-def train_key(pcfg: PolicyConfig, cfg: Config, seed: int) -> dict:
-    """Everything that determines a checkpoint's weights."""
-    fields = ["demos_per_task", "train_steps", "batch_size", "lr", "min_lr", "warmup_steps",
-              "weight_decay", "grad_clip"]
-    return {"policy": pcfg.to_dict(), "seed": seed, **{f: getattr(cfg, f) for f in fields}}
-
-
-def for_objective(cfg: Config, objective: str | None) -> Config:
-    """cfg with another objective (None keeps --objective), e.g. for the regression study."""
-    return dataclasses.replace(cfg, objective=objective or cfg.objective)
-
-
-def checkpoint_path(name: str, cfg: Config, seed: int) -> Path:
-    slug = name.replace("{", "-").replace("}", "").replace(",", "-").replace("..", "to").replace("=", "")
-    return Path(cfg.ckpt_dir) / f"{cfg.objective}-{slug.replace(' ', '-')}-seed{seed}.pt"
-
-
-def get_policy(name: str, spec: dict, cfg: Config, seed: int, obs, chunks, stats) -> tuple[MoHPolicy, bool]:
-    """Load the matching checkpoint, or train and save one. `spec`: PolicyConfig settings (at
-    least the horizons). Returns (policy, was_cached)."""
-    pcfg = PolicyConfig(obs_dim=toy_env.OBS_DIM, act_dim=toy_env.ACT_DIM, objective=cfg.objective,
-                        width=cfg.width, depth=cfg.depth, heads=cfg.heads, context_tokens=cfg.context_tokens,
-                        **spec)
-    key = train_key(pcfg, cfg, seed)
-    path = checkpoint_path(name, cfg, seed)
-    loaded = load_checkpoint(path, key)
-    if loaded is not None:
-        if any(not torch.equal(loaded[1][k], stats[k]) for k in stats):
-            raise CheckpointError(f"checkpoint {path} was trained on other data statistics; delete it")
-        return loaded[0], True
-    policy = train_policy(pcfg, obs, chunks, cfg, seed, name)
-    if WORLD.main:
-        save_checkpoint(path, key, policy, stats)
-    WORLD.barrier()
-    return policy, False
-
-
-def _train_in_worker(job) -> tuple[str, int, float]:
-    """One policy trained and checkpointed in a worker process of `pretrain`."""
-    name, seed, objective, cfg, data = job
-    torch.set_num_threads(max(1, cfg.threads // cfg.jobs))
-    t0 = time.perf_counter()
-    get_policy(name, policy_spec(name), for_objective(cfg, objective), seed, *data)
-    return name, seed, time.perf_counter() - t0
-
-
-def pretrain(jobs: list[tuple], cfg: Config, data: tuple) -> None:
-    """Train the (name, seed, objective) policies that have no checkpoint yet, cfg.jobs at a
-    time in worker processes, longest first; the caller then loads them from their checkpoints.
-    A worker runs threads // jobs torch threads, so its weights can differ from an in-process
-    training's in the last float bits (the checkpoint key does not include threads)."""
-    todo = [(name, seed, objective) for name, seed, objective in jobs
-            if not checkpoint_path(name, for_objective(cfg, objective), seed).exists()]
-    if cfg.jobs < 2 or len(todo) < 2:
-        return  # trained in-process when first used
-    todo.sort(key=lambda j: -sum(policy_spec(j[0])["horizons"]))  # token count ~ training cost
-    t0 = time.perf_counter()
-    with multiprocessing.get_context("spawn").Pool(cfg.jobs) as pool:
-        for i, (name, seed, el) in enumerate(pool.imap_unordered(_train_in_worker, [(*j, cfg, data) for j in todo])):
-            log("pretrain", run=name, seed=seed, train_s=el, done=f"{i + 1}/{len(todo)}",
-                elapsed_s=time.perf_counter() - t0)
-
-
 # ---------------------------------------------------------------------------------------
 # The run
 # ---------------------------------------------------------------------------------------
 
 
 def main(argv: list[str] | None = None) -> dict:
-    global WORLD
     try:
         cfg = parse_config(argv)
-        WORLD = distributed.init_from_env()
-        WORLD.shard(cfg.batch_size)  # the global batch must split evenly over the ranks
+        world = distributed.init_from_env()  # this process's place under torchrun (a world of one otherwise)
+        world.shard(cfg.batch_size)  # the global batch must split evenly over the ranks
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
-    torch.set_num_threads(max(1, cfg.threads // WORLD.size))  # the cores are shared by the ranks
-    t_start = time.perf_counter()
-    if WORLD.main:
+    torch.set_num_threads(max(1, cfg.threads // world.size))  # the cores are shared by the ranks
+    t_start, log = time.perf_counter(), Log(world.main)
+    if world.main:
         print("config " + json.dumps(dataclasses.asdict(cfg)), flush=True)
-    log("dist", world_size=WORLD.size, rank=WORLD.rank, balance_stats=cfg.balance_stats,
+    log("dist", world_size=world.size, rank=world.rank, balance_stats=cfg.balance_stats,
         threads_per_rank=torch.get_num_threads())
     tasks = list(toy_env.TASKS)
     eval_seeds = list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task))
@@ -352,22 +208,18 @@ def main(argv: list[str] | None = None) -> dict:
     # Chunks as long as the longest policy needs (a policy trains on their first H steps); the
     # statistics come from the default run's 30-step chunks, whatever policies are trained.
     H_default = max(h[-1] for _, h in POLICIES)
-    H_data = max([H_default] + [policy_spec(n)["horizons"][-1] for s in cfg.study for n, _ in studies.NEEDS[s]])
+    H_data = max([H_default] + [SPECS[n]["horizons"][-1] for s in cfg.study for n, _ in studies.NEEDS[s]])
     obs, chunks = build_dataset(demos, H_data)
     stats = data_stats(obs, chunks[:, :H_default])
     obs_n = (obs - stats["obs_mean"]) / stats["obs_std"]
     chunks_n = (chunks - stats["act_mean"]) / stats["act_std"]
     log("data", samples=len(obs), chunk=H_data, fill="last-action")
+    trainer = Trainer(cfg, obs_n, chunks_n, stats, SPECS, world, log)
     if cfg.study:
-        if WORLD.size > 1:
+        if world.size > 1:
             raise SystemExit("error: --study runs in one process, not under torchrun")
-
-        def trained(name: str, seed: int, objective: str | None = None) -> MoHPolicy:
-            return get_policy(name, policy_spec(name), for_objective(cfg, objective), seed, obs_n, chunks_n, stats)[0]
-
-        return studies.run(cfg, tasks, eval_seeds, by_task, trained, stats, t_start, log,
-                           pretrain=lambda jobs: pretrain(jobs, cfg, (obs_n, chunks_n, stats)))
-    if WORLD.main:
+        return studies.run(cfg, tasks, eval_seeds, by_task, trainer, t_start)
+    if world.main:
         expert = {t: toy_env.expert_success_rate(t, cfg.episodes_per_task, cfg.eval_seed) for t in tasks}
         log("expert", **{f"success/{t}": v for t, v in expert.items()})
 
@@ -376,10 +228,10 @@ def main(argv: list[str] | None = None) -> dict:
     jobs = [(seed, name, hs) for seed in cfg.seeds for name, hs in POLICIES]
     t_jobs = time.perf_counter()
     for j, (seed, name, hs) in enumerate(jobs):
-        policy, cached = get_policy(name, {"horizons": hs}, cfg, seed, obs_n, chunks_n, stats)
+        policy, cached = trainer.get(name, seed)
         n_cached += cached
-        if not WORLD.main:  # rank 0 alone evaluates; the others wait for it, then train the next
-            WORLD.barrier()
+        if not world.main:  # rank 0 alone evaluates; the others wait for it, then train the next
+            world.barrier()
             continue
         wrapped = NormalizedPolicy(policy, stats)
         settings = [("fixed", cfg.n_exec, None)]
@@ -396,9 +248,9 @@ def main(argv: list[str] | None = None) -> dict:
             el = time.perf_counter() - t_jobs
             log("eval", run=label, seed=seed, cached=cached, avg_success=runs[-1]["avg_success"],
                 throughput=runs[-1]["throughput"], elapsed_s=el, eta_s=el / (j + 1) * (len(jobs) - j - 1))
-        WORLD.barrier()
-    if not WORLD.main:
-        distributed.close(WORLD)
+        world.barrier()
+    if not world.main:
+        distributed.close(world)
         return {}
 
     # -- report --
@@ -408,12 +260,12 @@ def main(argv: list[str] | None = None) -> dict:
               "gate_weights": alphas, "checkpoints_reused": n_cached}
     fixed = [r for r in runs if r["execution"] == "fixed"]
     dynamic = [r for r in runs if r["execution"] == "dynamic" or r["name"] == "MoH{3..30}"]
-    md = (f"## Success rates ({cfg.objective}, fixed execution of {cfg.n_exec} actions, "
+    md = (f"### Success rates ({cfg.objective}, fixed execution of {cfg.n_exec} actions, "
           f"{cfg.episodes_per_task} episodes per task, seeds {cfg.seeds})\n\n"
           f"{report.success_table(fixed, tasks)}\n\n"
-          f"## Dynamic inference (MoH{{3..30}}, Algorithm 1 with n={cfg.dynamic_n}, m={cfg.dynamic_m})\n\n"
+          f"### Dynamic inference (MoH{{3..30}}, Algorithm 1 with n={cfg.dynamic_n}, m={cfg.dynamic_m})\n\n"
           f"{report.success_table(dynamic, tasks)}\n\n"
-          f"## Scripted experts (the same episode seeds)\n\n{report.expert_table(expert, cfg.episodes_per_task)}\n\n"
+          f"### Scripted experts (the same episode seeds)\n\n{report.expert_table(expert, cfg.episodes_per_task)}\n\n"
           f"wall time: {result['wall_seconds']:.0f} s ({len(jobs) - n_cached} policies trained, "
           f"{n_cached} loaded from checkpoints)\n")
     print("\n" + md, flush=True)
@@ -422,10 +274,11 @@ def main(argv: list[str] | None = None) -> dict:
     report.dynamic_figure(dynamic, out / "fig_dynamic.png")
     if "MoH{3..30}" in alphas:
         report.gate_figure(alphas["MoH{3..30}"], list(POLICIES[-1][1]), out / "fig_gate_weights.png")
+    report.tasks_figure(out / "fig_tasks.png")
     result["wall_seconds"] = time.perf_counter() - t_start
     report.write_json(out / "results.json", result)
     log("done", out=str(out), wall_s=result["wall_seconds"])
-    distributed.close(WORLD)
+    distributed.close(world)
     return result
 
 

@@ -9,13 +9,15 @@ import torch.multiprocessing as mp
 import distributed
 import toy_env
 import train_toy as tt
-from policy import PolicyConfig
+import training
+from data import build_dataset
+from policy import MoHPolicy, PolicyConfig
 
 
 def setup():
     cfg = tt.Config(out="unused", ckpt_dir="unused", batch_size=8, train_steps=1, warmup_steps=1, lr=1e-3)
     demos = toy_env.collect_demos("reach", 2) + toy_env.collect_demos("push-park", 2)
-    obs, chunks = tt.build_dataset(demos, 6)
+    obs, chunks = build_dataset(demos, 6)
     pcfg = PolicyConfig(obs_dim=toy_env.OBS_DIM, act_dim=toy_env.ACT_DIM, horizons=(2, 4, 6), width=16,
                         depth=1, heads=2, gate_noise=False, lambda_bal=1.0)  # a visible L_bal gradient
     return cfg, pcfg, obs, chunks
@@ -27,7 +29,7 @@ def rank_main(rank, world_size, init_file, out_file, balance_stats):
     cfg, pcfg, obs, chunks = setup()
     cfg.balance_stats = balance_stats
     world = distributed.World(rank=rank, size=world_size)
-    policy = tt.train_policy(pcfg, obs, chunks, cfg, seed=0, name="ddp", world=world)
+    policy = training.train_policy(pcfg, obs, chunks, cfg, seed=0, name="ddp", world=world)
     if rank == 0:
         torch.save(policy.state_dict(), out_file)
     distributed.close(world)
@@ -42,8 +44,8 @@ def ddp_step(tmp_path, balance_stats):
 def test_two_ranks_with_global_balance_stats_take_the_single_process_step(tmp_path):
     cfg, pcfg, obs, chunks = setup()
     torch.manual_seed(0)
-    start = tt.MoHPolicy(pcfg).state_dict()
-    single = tt.train_policy(pcfg, obs, chunks, cfg, seed=0, name="single").state_dict()
+    start = MoHPolicy(pcfg).state_dict()
+    single = training.train_policy(pcfg, obs, chunks, cfg, seed=0, name="single").state_dict()
     ddp = ddp_step(tmp_path, "global")
     moved = max((single[k] - start[k]).abs().max().item() for k in single)
     assert moved > 1e-4, "the step must move the parameters for the comparison to mean anything"

@@ -1,12 +1,16 @@
-"""Every Python code block of README.md runs (the tutorial's examples cannot rot)."""
+"""The documentation as a spec: every Python code block of README.md runs (the tutorial's
+examples cannot rot), and every relative link of README.md and docs/ points at a file that
+exists (and, with a #fragment, at a heading of that page)."""
 
 import re
 from pathlib import Path
 
 import pytest
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
 BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+PAGES = [README, *sorted((ROOT / "docs").glob("*.md"))]
 
 
 def test_readme_has_python_examples():
@@ -16,3 +20,23 @@ def test_readme_has_python_examples():
 @pytest.mark.parametrize("index", range(len(BLOCKS)))
 def test_readme_python_block_runs(index):
     exec(compile(BLOCKS[index], f"README.md block {index}", "exec"), {"__name__": "readme"})
+
+
+def anchors(page: Path) -> set[str]:
+    """GitHub's heading anchors: lower case, punctuation dropped, spaces to hyphens."""
+    heads = re.findall(r"(?m)^#+ (.*)$", re.sub(r"```.*?```", "", page.read_text(), flags=re.S))
+    return {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-") for h in heads}
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_every_relative_link_resolves(page):
+    links = re.findall(r"\]\(([^)\s]+)\)", page.read_text())
+    assert links or page.name != "README.md", "README.md links into docs/"
+    for link in links:
+        if re.match(r"[a-z]+://", link):
+            continue
+        target, _, fragment = link.partition("#")
+        path = (page.parent / target).resolve() if target else page
+        assert path.exists(), f"{page.name}: link {link!r} points at a missing file"
+        if fragment and path.suffix == ".md":
+            assert fragment in anchors(path), f"{page.name}: link {link!r} has no heading #{fragment}"

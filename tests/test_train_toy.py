@@ -14,6 +14,9 @@ import torch
 import report
 import toy_env
 import train_toy as tt
+import training
+from checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from data import build_dataset, data_stats
 from policy import PolicyConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -45,7 +48,7 @@ def test_quick_run_writes_results_matching_the_schema(quick_run):
         else:
             assert r["r"] > 0 and r["horizons"] == list(range(3, 31, 3)) and 5 <= r["throughput"] <= 30
     assert sum(r["execution"] == "dynamic" for r in res["runs"]) == len(res["config"]["dynamic_r"])
-    for name in ("results.md", "fig_horizons.png", "fig_dynamic.png", "fig_gate_weights.png"):
+    for name in ("results.md", "fig_horizons.png", "fig_dynamic.png", "fig_gate_weights.png", "fig_tasks.png"):
         assert (out / name).stat().st_size > 0, name
     assert len(list((out / "checkpoints").glob("*.pt"))) == 5
     assert not list(out.rglob("*.tmp")), "no temporary file may be left behind"
@@ -63,53 +66,53 @@ def test_rerun_reuses_matching_checkpoints_and_reproduces_the_numbers(quick_run,
 def tiny_setup(seed=0):
     cfg = tt.Config(out="unused", ckpt_dir="unused", **{**tt.QUICK, "train_steps": 5})
     demos = toy_env.collect_demos("reach", 2) + toy_env.collect_demos("push", 2)
-    obs, chunks = tt.build_dataset(demos, 6)
+    obs, chunks = build_dataset(demos, 6)
     pcfg = PolicyConfig(obs_dim=toy_env.OBS_DIM, act_dim=toy_env.ACT_DIM, horizons=(3, 6), width=16,
                         depth=1, heads=2)
-    return cfg, pcfg, obs, chunks, tt.data_stats(obs, chunks)
+    return cfg, pcfg, obs, chunks, data_stats(obs, chunks)
 
 
 def test_training_the_same_config_twice_gives_identical_weights():
     cfg, pcfg, obs, chunks, _ = tiny_setup()
-    a = tt.train_policy(pcfg, obs, chunks, cfg, seed=3, name="a").state_dict()
-    b = tt.train_policy(pcfg, obs, chunks, cfg, seed=3, name="b").state_dict()
-    c = tt.train_policy(pcfg, obs, chunks, cfg, seed=4, name="c").state_dict()
+    a = training.train_policy(pcfg, obs, chunks, cfg, seed=3, name="a").state_dict()
+    b = training.train_policy(pcfg, obs, chunks, cfg, seed=3, name="b").state_dict()
+    c = training.train_policy(pcfg, obs, chunks, cfg, seed=4, name="c").state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert not all(torch.equal(a[k], c[k]) for k in a)
 
 
 def test_a_mismatched_checkpoint_is_refused_naming_what_differs(tmp_path):
     cfg, pcfg, obs, chunks, stats = tiny_setup()
-    policy = tt.train_policy(pcfg, obs, chunks, cfg, seed=0, name="x")
+    policy = training.train_policy(pcfg, obs, chunks, cfg, seed=0, name="x")
     path = tmp_path / "x.pt"
-    tt.save_checkpoint(path, tt.train_key(pcfg, cfg, 0), policy, stats)
-    loaded, _ = tt.load_checkpoint(path, tt.train_key(pcfg, cfg, 0))
+    save_checkpoint(path, training.train_key(pcfg, cfg, 0), policy, stats)
+    loaded, _ = load_checkpoint(path, training.train_key(pcfg, cfg, 0))
     assert all(torch.equal(v, policy.state_dict()[k]) for k, v in loaded.state_dict().items())
     cfg.train_steps = 7
-    with pytest.raises(tt.CheckpointError, match="train_steps"):
-        tt.load_checkpoint(path, tt.train_key(pcfg, cfg, 0))
+    with pytest.raises(CheckpointError, match="train_steps"):
+        load_checkpoint(path, training.train_key(pcfg, cfg, 0))
 
 
 def test_a_checkpoint_written_before_a_policy_field_existed_loads_as_its_default(tmp_path):
     cfg, pcfg, obs, chunks, stats = tiny_setup()
-    policy = tt.train_policy(pcfg, obs, chunks, cfg, seed=0, name="x")
-    old_key = tt.train_key(pcfg, cfg, 0)
+    policy = training.train_policy(pcfg, obs, chunks, cfg, seed=0, name="x")
+    old_key = training.train_key(pcfg, cfg, 0)
     del old_key["policy"]["reweight_as"]  # as written before the field was added
     path = tmp_path / "old.pt"
-    tt.save_checkpoint(path, old_key, policy, stats)
-    loaded, _ = tt.load_checkpoint(path, tt.train_key(pcfg, cfg, 0))
+    save_checkpoint(path, old_key, policy, stats)
+    loaded, _ = load_checkpoint(path, training.train_key(pcfg, cfg, 0))
     assert all(torch.equal(v, policy.state_dict()[k]) for k, v in loaded.state_dict().items())
     other = PolicyConfig(**{**pcfg.to_dict(), "horizons": (3, 6), "reweight_as": (3, 6)})
-    with pytest.raises(tt.CheckpointError, match="policy"):
-        tt.load_checkpoint(path, tt.train_key(other, cfg, 0))
+    with pytest.raises(CheckpointError, match="policy"):
+        load_checkpoint(path, training.train_key(other, cfg, 0))
 
 
 def test_a_corrupted_checkpoint_is_refused_with_a_clear_message(tmp_path):
     cfg, pcfg, *_ = tiny_setup()
     path = tmp_path / "bad.pt"
     path.write_bytes(b"not a checkpoint")
-    with pytest.raises(tt.CheckpointError, match="cannot read checkpoint"):
-        tt.load_checkpoint(path, tt.train_key(pcfg, cfg, 0))
+    with pytest.raises(CheckpointError, match="cannot read checkpoint"):
+        load_checkpoint(path, training.train_key(pcfg, cfg, 0))
 
 
 def test_an_interrupted_write_leaves_no_file(tmp_path):
@@ -124,21 +127,21 @@ def test_an_interrupted_write_leaves_no_file(tmp_path):
 
 def test_chunks_past_the_episode_end_repeat_the_last_action_relative_to_the_start():
     ep = toy_env.collect_demos("reach", 1)[0]
-    obs, chunks = tt.build_dataset([ep], 30)
+    obs, chunks = build_dataset([ep], 30)
     T = len(ep.actions)
     assert obs.shape == (T, toy_env.OBS_DIM) and chunks.shape == (T, 30, toy_env.ACT_DIM)
     last = torch.from_numpy(ep.actions[-1] - ep.observations[-1, :2])
     torch.testing.assert_close(chunks[-1], last.expand(30, -1))
     torch.testing.assert_close(chunks[0, 1], torch.from_numpy(ep.actions[1] - ep.observations[0, :2]))
-    torch.testing.assert_close(tt.build_dataset([ep], 50)[1][:, :30], chunks)  # longer chunks extend, never shift
+    torch.testing.assert_close(build_dataset([ep], 50)[1][:, :30], chunks)  # longer chunks extend, never shift
 
 
 def test_every_study_policy_has_a_distinct_checkpoint_name():
     names = [n for n, _ in tt.POLICIES] + list(tt.studies.STUDY_POLICIES)
     cfg = tt.Config(out="o", ckpt_dir="c")
-    assert len({tt.checkpoint_path(n, cfg, 0) for n in names}) == len(names)
+    assert len({training.checkpoint_path(n, cfg, 0) for n in names}) == len(names)
     for study, needs in tt.studies.NEEDS.items():
-        assert study in tt.studies.STUDIES and all(tt.policy_spec(n)["horizons"] for n, _ in needs)
+        assert study in tt.studies.STUDIES and all(tt.SPECS[n]["horizons"] for n, _ in needs)
 
 
 @pytest.mark.parametrize("args, message", [(["--train-steps", "-1"], "--train-steps"),

@@ -1,0 +1,187 @@
+"""Training the toy's policies: the optimizer loop, its schedule, checkpoint-or-train, a worker pool.
+
+Reading order: with `train_toy.py`, after `data.py`; `studies.py` uses it too. Implements the
+objective of arXiv 2511.19433 (Eq. 17, L = L_mix + lambda_ind L_ind + lambda_bal L_bal) trained
+as the authors do: AdamW (betas 0.9/0.95), linear warm-up then cosine decay, gradient clipping.
+
+Everything a run's training needs is held by one `Trainer`: the run's config, its normalized
+data and statistics, the policies it may train by name (`specs`), the process's place under
+torchrun (`world`) and the logger. Nothing is read from module globals, so the trainer can be
+handed to `studies.run` or rebuilt in a worker process.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import multiprocessing
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from torch import Tensor
+
+import distributed
+import toy_env
+from checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from flow import sample_tau
+from policy import MoHPolicy, PolicyConfig
+
+
+@dataclass
+class Log:
+    """Greppable progress lines of key=value pairs, printed by the main process only."""
+
+    main: bool = True
+
+    def __call__(self, phase: str, **kv) -> None:
+        if not self.main:
+            return
+        parts = [f"phase={phase}"] + [f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in kv.items()]
+        print(" ".join(parts), flush=True)
+
+
+# ---------------------------------------------------------------------------------------
+# The optimizer loop
+# ---------------------------------------------------------------------------------------
+
+
+def lr_at(step: int, cfg) -> float:
+    """Linear warm-up, then cosine decay to min_lr (the authors' schedule)."""
+    if step < cfg.warmup_steps:
+        return cfg.lr * (step + 1) / cfg.warmup_steps
+    frac = (step - cfg.warmup_steps) / max(1, cfg.train_steps - cfg.warmup_steps)
+    return cfg.min_lr + 0.5 * (cfg.lr - cfg.min_lr) * (1 + math.cos(math.pi * frac))
+
+
+def train_policy(pcfg: PolicyConfig, obs: Tensor, chunks: Tensor, cfg, seed: int, name: str,
+                 world: distributed.World | None = None, log: Log | None = None) -> MoHPolicy:
+    """AdamW on L = L_mix + L_ind + 1e-3 L_bal (Eq. 17) over random minibatches of normalized chunks.
+
+    obs (M, obs_dim), chunks (M, >= H, D); `cfg` is a `train_toy.Config`. Every rank draws the
+    same global batch (indices, flow noise and tau) from the seeded generator and trains on its
+    own rows of it, so R ranks take exactly the steps one process takes on the whole batch (gate
+    noise aside: it is drawn per rank).
+    """
+    world, log = world or distributed.World(), log or Log()
+    torch.manual_seed(seed)
+    policy = MoHPolicy(pcfg)
+    model = policy
+    if world.size > 1:
+        if cfg.balance_stats == "global":
+            policy.reduce_usage = distributed.mean_over_ranks
+        model = torch.nn.parallel.DistributedDataParallel(policy, find_unused_parameters=pcfg.fusion == "mean")
+    opt = torch.optim.AdamW(policy.parameters(), lr=cfg.lr, betas=(0.9, 0.95), weight_decay=cfg.weight_decay)
+    gen = torch.Generator().manual_seed(seed)
+    H, rows = pcfg.horizons[-1], world.shard(cfg.batch_size)
+    t0, every = time.perf_counter(), max(1, cfg.train_steps // 5)
+    policy.train()
+    for step in range(cfg.train_steps):
+        for group in opt.param_groups:
+            group["lr"] = lr_at(step, cfg)
+        idx = torch.randint(len(obs), (cfg.batch_size,), generator=gen)
+        flow = {}
+        if pcfg.objective == "flow":  # drawn here, in the order policy.loss would draw them
+            flow["noise"] = torch.randn((cfg.batch_size, H, pcfg.act_dim), generator=gen)[rows]
+            flow["tau"] = sample_tau(cfg.batch_size, gen)[rows]
+        loss, terms = model(obs[idx[rows]], chunks[idx[rows], :H], **flow)
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"{name}: loss became {loss.item()} at step {step}")
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.grad_clip)
+        opt.step()
+        if (step + 1) % every == 0 or step + 1 == cfg.train_steps:
+            el = time.perf_counter() - t0
+            log("train", run=name, seed=seed, step=f"{step + 1}/{cfg.train_steps}",
+                **{k: v.item() for k, v in terms.items()}, elapsed_s=el,
+                eta_s=el / (step + 1) * (cfg.train_steps - step - 1))
+    return policy.eval()
+
+
+# ---------------------------------------------------------------------------------------
+# Checkpoints (see checkpoints.py): keyed by everything that determines the weights
+# ---------------------------------------------------------------------------------------
+
+
+def train_key(pcfg: PolicyConfig, cfg, seed: int) -> dict:
+    """Everything that determines a checkpoint's weights."""
+    fields = ["demos_per_task", "train_steps", "batch_size", "lr", "min_lr", "warmup_steps",
+              "weight_decay", "grad_clip"]
+    return {"policy": pcfg.to_dict(), "seed": seed, **{f: getattr(cfg, f) for f in fields}}
+
+
+def for_objective(cfg, objective: str | None):
+    """cfg with another objective (None keeps --objective), e.g. for the regression study."""
+    return dataclasses.replace(cfg, objective=objective or cfg.objective)
+
+
+def checkpoint_path(name: str, cfg, seed: int) -> Path:
+    slug = name.replace("{", "-").replace("}", "").replace(",", "-").replace("..", "to").replace("=", "")
+    return Path(cfg.ckpt_dir) / f"{cfg.objective}-{slug.replace(' ', '-')}-seed{seed}.pt"
+
+
+@dataclass
+class Trainer:
+    """Trains or loads the policies of one run, by name (see `get`)."""
+
+    cfg: object  # train_toy.Config
+    obs: Tensor  # (M, obs_dim), normalized
+    chunks: Tensor  # (M, H_data, D), normalized
+    stats: dict[str, Tensor]  # the normalization, saved in every checkpoint
+    specs: dict[str, dict]  # policy name -> PolicyConfig settings (at least the horizons)
+    world: distributed.World = field(default_factory=distributed.World)
+    log: Log = field(default_factory=Log)
+
+    def spec(self, name: str) -> dict:
+        if name not in self.specs:
+            raise ValueError(f"policy: expected one of {list(self.specs)}, got {name!r}")
+        return self.specs[name]
+
+    def get(self, name: str, seed: int, objective: str | None = None) -> tuple[MoHPolicy, bool]:
+        """Policy `name` trained with `seed` (and `objective`, None for --objective): loaded from
+        its checkpoint when one matches, else trained and saved. Returns (policy, was_cached)."""
+        cfg = for_objective(self.cfg, objective)
+        pcfg = PolicyConfig(obs_dim=toy_env.OBS_DIM, act_dim=toy_env.ACT_DIM, objective=cfg.objective,
+                            width=cfg.width, depth=cfg.depth, heads=cfg.heads, context_tokens=cfg.context_tokens,
+                            **self.spec(name))
+        key = train_key(pcfg, cfg, seed)
+        path = checkpoint_path(name, cfg, seed)
+        loaded = load_checkpoint(path, key)
+        if loaded is not None:
+            if any(not torch.equal(loaded[1][k], self.stats[k]) for k in self.stats):
+                raise CheckpointError(f"checkpoint {path} was trained on other data statistics; delete it")
+            return loaded[0], True
+        policy = train_policy(pcfg, self.obs, self.chunks, cfg, seed, name, self.world, self.log)
+        if self.world.main:
+            save_checkpoint(path, key, policy, self.stats)
+        self.world.barrier()
+        return policy, False
+
+    def pretrain(self, jobs: list[tuple[str, int, str | None]]) -> None:
+        """Train the (name, seed, objective) policies that have no checkpoint yet, cfg.jobs at a
+        time in worker processes, longest first; `get` then loads them from their checkpoints.
+        A worker runs threads // jobs torch threads, so its weights can differ from an in-process
+        training's in the last float bits (the checkpoint key does not include threads)."""
+        cfg = self.cfg
+        todo = [(name, seed, objective) for name, seed, objective in jobs
+                if not checkpoint_path(name, for_objective(cfg, objective), seed).exists()]
+        if cfg.jobs < 2 or len(todo) < 2:
+            return  # trained in-process when first used
+        todo.sort(key=lambda j: -sum(self.spec(j[0])["horizons"]))  # token count ~ training cost
+        t0 = time.perf_counter()
+        worker = dataclasses.replace(self, world=distributed.World())  # a world of one, picklable
+        with multiprocessing.get_context("spawn").Pool(cfg.jobs) as pool:
+            for i, (name, seed, el) in enumerate(pool.imap_unordered(_train_in_worker, [(worker, *j) for j in todo])):
+                self.log("pretrain", run=name, seed=seed, train_s=el, done=f"{i + 1}/{len(todo)}",
+                         elapsed_s=time.perf_counter() - t0)
+
+
+def _train_in_worker(job) -> tuple[str, int, float]:
+    """One policy trained and checkpointed in a worker process of `Trainer.pretrain`."""
+    trainer, name, seed, objective = job
+    torch.set_num_threads(max(1, trainer.cfg.threads // trainer.cfg.jobs))
+    t0 = time.perf_counter()
+    trainer.get(name, seed, objective)
+    return name, seed, time.perf_counter() - t0
