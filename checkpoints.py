@@ -15,6 +15,9 @@ import report
 from policy import MoHPolicy, PolicyConfig
 
 
+STATS = ("obs_mean", "obs_std", "act_mean", "act_std")  # the normalization saved beside the weights
+
+
 class CheckpointError(RuntimeError):
     pass
 
@@ -34,8 +37,15 @@ def load_checkpoint(path: Path, key: dict) -> tuple[MoHPolicy, dict] | None:
         raise CheckpointError(f"checkpoint {path} was trained with another config (differs in: "
                               f"{', '.join(diff)}); use another --out/--ckpt-dir or delete it")
     policy = MoHPolicy(PolicyConfig(**{**key["policy"], "horizons": tuple(key["policy"]["horizons"])}))
-    policy.load_state_dict(ckpt["state_dict"])
-    return policy.eval(), ckpt["stats"]
+    try:  # the key matches, but the tensors may not (an older format, extra or missing entries)
+        policy.load_state_dict(ckpt["state_dict"])
+        stats = {name: ckpt["stats"][name] for name in STATS}
+        if not all(isinstance(t, torch.Tensor) and torch.isfinite(t).all() for t in stats.values()):
+            raise ValueError("non-finite or missing statistics")
+    except Exception as e:
+        raise CheckpointError(f"cannot read checkpoint {path} ({type(e).__name__}: its tensors do not fit the "
+                              f"policy); delete it to retrain") from None
+    return policy.eval(), stats
 
 
 def _with_new_fields(policy: dict) -> dict:

@@ -70,7 +70,11 @@ def euler_sample(velocity_fn: Callable[[Tensor, Tensor], Tensor], noise: Tensor,
     x = noise
     for i in range(steps):
         tau = torch.full((noise.shape[0],), i * dt, dtype=noise.dtype, device=noise.device)
-        x = x + dt * velocity_fn(x, tau)  # Eq. (5)
+        v = velocity_fn(x, tau)
+        if not isinstance(v, Tensor) or v.shape != x.shape:
+            raise ValueError(f"velocity_fn: expected a tensor of the noise's shape {tuple(x.shape)}, got "
+                             f"{tuple(v.shape) if isinstance(v, Tensor) else type(v).__name__}")
+        x = x + dt * v  # Eq. (5)
     return x
 
 

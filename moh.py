@@ -192,6 +192,8 @@ def balance_loss(alpha: Tensor, horizons, eps: float = 1e-10, reduce_usage=None)
     hs = check_horizons(horizons)
     check_tensor("alpha", alpha, 3)
     _check_alpha_like("alpha", alpha, hs)
+    if alpha.shape[0] == 0:
+        raise ValueError("alpha: expected a batch of at least 1 row (the usage of Eq. 14 is a mean over it), got B = 0")
     steps, active = (t.to(alpha.device) for t in interval_matrix(hs))
     usage = steps.to(alpha.dtype) @ alpha.mean(dim=0).T  # Eq. (14): (interval i, horizon n)
     if reduce_usage is not None:
@@ -216,8 +218,10 @@ def per_horizon_loss(error: Tensor, horizons) -> Tensor:
     """
     hs = check_horizons(horizons)
     check_tensor("error", error, 4, finite=False)
-    _check_alpha_like("error", error[..., 0], hs)
     B, N, H, D = error.shape
+    if B == 0 or D == 0:
+        raise ValueError(f"error: expected B >= 1 and D >= 1 (L^(h) is a mean over them), got shape {tuple(error.shape)}")
+    _check_alpha_like("error", error[..., 0], hs)
     mask = horizon_mask(hs).to(error.device)[None, :, :, None]
     total = torch.where(mask, error, torch.zeros_like(error)).sum(dim=(0, 2, 3))
     return total / (B * D * torch.tensor(hs, dtype=error.dtype, device=error.device))

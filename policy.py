@@ -196,13 +196,18 @@ class MoHPolicy(nn.Module):
     def encode(self, obs: Tensor) -> list[tuple[Tensor, Tensor]]:
         """obs (B, obs_dim) -> per-block context keys/values, computed once per sample."""
         check_tensor("obs", obs, 2)
-        if obs.shape[1] != self.config.obs_dim:
-            raise ValueError(f"obs: expected shape (B, {self.config.obs_dim}), got {tuple(obs.shape)}")
+        if obs.shape[0] < 1 or obs.shape[1] != self.config.obs_dim:
+            raise ValueError(f"obs: expected shape (B >= 1, {self.config.obs_dim}), got {tuple(obs.shape)}")
+        if obs.dtype != self.pos.dtype:
+            raise ValueError(f"obs: expected dtype {self.pos.dtype} (the policy's), got {obs.dtype}")
         c = self.obs_encoder(obs).view(obs.shape[0], self.config.context_tokens, -1)
         kvs = []
         for block in self.blocks:
             c, kv = block.context(c)
             kvs.append(kv)
+        if not all(torch.isfinite(t).all() for kv in kvs for t in kv):
+            raise ValueError(f"obs: its encoding contains NaN or inf (max |obs| = {obs.abs().max().item():.3g}); "
+                             "expected normalized observations")
         return kvs
 
     def flow_tokens(self, x: Tensor, tau: Tensor) -> Tensor:
@@ -270,9 +275,11 @@ class MoHPolicy(nn.Module):
         cfg = self.config
         check_tensor("actions", actions, 3)
         B, H, D = actions.shape
-        if (H, D) != (self.horizons[-1], cfg.act_dim):
-            raise ValueError(f"actions: expected shape (B, {self.horizons[-1]}, {cfg.act_dim}), "
-                             f"got {tuple(actions.shape)}")
+        if (H, D) != (self.horizons[-1], cfg.act_dim) or actions.dtype != self.pos.dtype:
+            raise ValueError(f"actions: expected shape (B, {self.horizons[-1]}, {cfg.act_dim}) and dtype "
+                             f"{self.pos.dtype}, got {tuple(actions.shape)} {actions.dtype}")
+        if isinstance(obs, Tensor) and obs.dim() == 2 and obs.shape[0] != B:
+            raise ValueError(f"obs, actions: expected the same batch size, got {obs.shape[0]} and {B}")
         kvs = self.encode(obs)
         if cfg.objective == "flow":
             if noise is None:
@@ -316,6 +323,8 @@ class MoHPolicy(nn.Module):
             kvs = self.encode(obs)
             B, H, D = obs.shape[0], self.horizons[-1], self.config.act_dim
             if self.config.objective == "regression":
+                if noise is not None:
+                    raise ValueError("noise: a regression policy predicts in one pass and takes no noise")
                 per_h, alpha = self.mix(kvs, self.query_tokens(B), execution)  # Eq. (6): one pass
                 fused = fuse(per_h, alpha)
                 return Prediction(fused, per_h, alpha, disagreement(per_h, fused, alpha))

@@ -6,13 +6,19 @@ policies; columns: tasks and their average) and its dynamic-inference figure.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
+import signal
 import tempfile
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
+
+import claims
 
 # ---------------------------------------------------------------------------------------
 # Files: written to a temporary name beside the target, then renamed (never half-written)
@@ -42,6 +48,67 @@ def write_json(path: str | Path, obj) -> None:
     write_text(path, json.dumps(obj, indent=2) + "\n")
 
 
+@contextlib.contextmanager
+def deferred_signals(signals=(signal.SIGINT, signal.SIGTERM)):
+    """Hold Ctrl-C and SIGTERM until the block ends, then deliver them (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received: list[int] = []
+    old = {s: signal.signal(s, lambda signum, frame: received.append(signum)) for s in signals}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        for signum in received:
+            os.kill(os.getpid(), signum)
+
+
+class ResultSet:
+    """The files of one run's results, replaced together: `path(name)` gives a temporary path to
+    write `name` to; leaving the `with` block renames every one onto its name in one short step
+    that Ctrl-C cannot split (so a folder holds the previous set or the new one, never a mix), and
+    an exception inside the block removes them and leaves the previous set as it was."""
+
+    def __init__(self, folder: str | Path):
+        self.folder, self.staged = Path(folder), {}
+
+    def path(self, name: str) -> Path:
+        if name not in self.staged:
+            self.staged[name] = self.folder / f".{name}.set-{os.getpid()}.tmp"
+        return self.staged[name]
+
+    def __enter__(self) -> "ResultSet":
+        self.folder.mkdir(parents=True, exist_ok=True)
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            with deferred_signals():
+                for name, tmp in self.staged.items():
+                    os.replace(tmp, self.folder / name)
+            return
+        for tmp in self.staged.values():
+            tmp.unlink(missing_ok=True)
+
+
+def prepare_output(*folders: str | Path) -> None:
+    """Create each folder, prove it writable, and remove the temporary files a killed write left
+    there (`.NAME.*.tmp`); raises ValueError naming the folder and the reason."""
+    for folder in folders:
+        folder = Path(folder)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            write_text(folder / ".write-probe", "")
+            (folder / ".write-probe").unlink()
+        except OSError as e:
+            raise ValueError(f"cannot write to {str(folder)[:200]!r}: {e.strerror or e}") from None
+        for stray in folder.glob(".*.tmp"):
+            if stray.is_file():
+                stray.unlink()
+
+
 # ---------------------------------------------------------------------------------------
 # Statistics
 # ---------------------------------------------------------------------------------------
@@ -55,12 +122,6 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
     return max(0.0, centre - half), min(1.0, centre + half)
-
-
-def mean_ci(rates: list[float], n: int, z: float = 1.96) -> float:
-    """Half-width of the normal-approximation 95% interval of a mean of independent rates."""
-    var = sum(p * (1 - p) / n for p in rates) / len(rates) ** 2
-    return z * math.sqrt(var)
 
 
 # ---------------------------------------------------------------------------------------
@@ -81,8 +142,8 @@ def _groups(runs: list[dict]) -> dict[tuple, list[dict]]:
 
 
 def success_table(runs: list[dict], tasks: list[str]) -> str:
-    """Success (%) per task and on average. One seed: the rate and its 95% interval
-    (Wilson per task, normal approximation for the average); several: mean +- std over seeds."""
+    """Success (%) per task and on average. One seed: the rate and its 95% interval (Wilson per
+    task and on the pooled episodes for the average); several: mean +- std over seeds."""
     lines = [_row(["policy", *tasks, "average", "throughput"]),
              _row(["---"] * (len(tasks) + 3))]
     for (name, *_), group in _groups(runs).items():
@@ -93,14 +154,26 @@ def success_table(runs: list[dict], tasks: list[str]) -> str:
                 cells.append(f"{100 * np.mean(vals):.1f} ± {100 * np.std(vals):.1f}")
                 continue
             n = group[0]["episodes_per_task"]
-            if key == "average":
-                half = mean_ci([group[0]["success"][t] for t in tasks], n)
-                lo, hi = max(0.0, vals[0] - half), min(1.0, vals[0] + half)
+            if key == "average":  # Wilson on the pooled episodes: conservative for a mean of rates (Jensen)
+                lo, hi = wilson(round(vals[0] * n * len(tasks)), n * len(tasks))
             else:
                 lo, hi = wilson(round(vals[0] * n), n)
             cells.append(f"{100 * vals[0]:.1f} [{100 * lo:.0f}, {100 * hi:.0f}]")
         cells.append(f"{np.mean([g['throughput'] for g in group]):.2f}")
         lines.append(_row(cells))
+    return "\n".join(lines)
+
+
+def comparison_table(comparisons: list[dict], tasks: list[str]) -> str:
+    """Paired differences a - b in points with their 95% intervals (paired.py), one row per pair."""
+    rows: dict[tuple[str, str], dict] = {}
+    for c in comparisons:
+        rows.setdefault((c["a"], c["b"]), {})[c["task"]] = c
+    lines = [_row(["a − b", *tasks, "average"]), _row(["---"] * (len(tasks) + 2))]
+    for (a, b), cells in rows.items():
+        shown = [f"{100 * c['diff']:+.1f} [{100 * c['ci95'][0]:+.1f}, {100 * c['ci95'][1]:+.1f}]" if c else ""
+                 for c in (cells.get(t) for t in [*tasks, "average"])]
+        lines.append(_row([f"{a} − {b}", *shown]))
     return "\n".join(lines)
 
 
@@ -110,6 +183,63 @@ def expert_table(expert: dict[str, float], n: int) -> str:
     cells = [f"{100 * expert[t]:.1f}" for t in tasks]
     lines.append(_row([f"success % ({n} episodes)", *cells, f"{100 * np.mean(list(expert.values())):.1f}"]))
     return "\n".join(lines)
+
+
+def default_run_markdown(result: dict) -> str:
+    """results.md of the default run: success tables, paired comparisons, experts, time by phase."""
+    cfg, tasks, runs = result["config"], result["tasks"], result["runs"]
+    fixed = [r for r in runs if r["execution"] == "fixed"]
+    dense = [r for r in runs if r["execution"] == "dynamic" or r["name"] == "MoH{3..30}"]
+    seeds, n = cfg["seeds"], cfg["episodes_per_task"]
+    spread = ("over episodes only: one training seed cannot show the seed-to-seed spread" if len(seeds) == 1
+              else f"over {len(seeds)} training seeds and the episodes")
+    phases = result["phase_seconds"]
+    slowest = sorted((k for k in phases if k.startswith(("train ", "evaluate "))), key=lambda k: -phases[k])[:4]
+    return (f"### Success rates ({cfg['objective']}, fixed execution of {cfg['n_exec']} actions, "
+            f"{n} episodes per task, seeds {seeds})\n\n{success_table(fixed, tasks)}\n\n"
+            f"### Dynamic inference (MoH{{3..30}}, Algorithm 1 with n={cfg['dynamic_n']}, m={cfg['dynamic_m']})"
+            f"\n\n{success_table(dense, tasks)}\n\n"
+            f"### Paired differences of success (points, a − b, 95% interval {spread}; see paired.py)\n\n"
+            f"{comparison_table(result['comparisons'], tasks)}\n\n"
+            f"### Scripted experts (the same episode seeds)\n\n{expert_table(result['expert_success'], n)}\n\n"
+            f"wall time: {result['wall_seconds']:.0f} s ({result['policies_trained']} policies trained, "
+            f"{result['checkpoints_reused']} loaded from checkpoints; {cfg['jobs']} processes of "
+            f"{cfg['threads']} torch thread(s)); by phase: "
+            + ", ".join(f"{k} {phases[k]:.0f} s" for k in phases if " " not in k)
+            + "; slowest jobs: " + ", ".join(f"{k} {phases[k]:.0f} s" for k in slowest) + "\n")
+
+
+def write_default_run(result: dict, dense_horizons: list[int], files: "ResultSet", phases: "Phases",
+                      t_start: float) -> str:
+    """The default run's figures, results.md and results.json into `files`; returns results.md."""
+    runs, tasks = result["runs"], result["tasks"]
+    with phases("figures"):
+        horizon_figure([r for r in runs if r["execution"] == "fixed"], tasks, files.path("fig_horizons.png"))
+        dynamic_figure([r for r in runs if r["execution"] == "dynamic" or r["horizons"] == dense_horizons],
+                       files.path("fig_dynamic.png"))
+        gate_figure(result["gate_weights"]["MoH{3..30}"], dense_horizons, files.path("fig_gate_weights.png"))
+        tasks_figure(files.path("fig_tasks.png"))
+    result.update(wall_seconds=time.perf_counter() - t_start, phase_seconds=phases.seconds)
+    md = default_run_markdown(result)
+    write_text(files.path("results.md"), md)
+    write_text(files.path("claims.md"), claims.claims_markdown(result))
+    write_json(files.path("results.json"), result)
+    return md
+
+
+class Phases:
+    """Wall-clock seconds by phase of a run: `with phases("training"): ...`."""
+
+    def __init__(self):
+        self.seconds: dict[str, float] = {}
+
+    @contextlib.contextmanager
+    def __call__(self, name: str):
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - t0
 
 
 # ---------------------------------------------------------------------------------------
@@ -237,6 +367,8 @@ if __name__ == "__main__":
     if len(sys.argv) != 3:
         raise SystemExit("usage: python report.py MARKER FILE  (pastes FILE between the markers, in README.md "
                          "or whichever page of docs/ holds them)")
+    if not Path(sys.argv[2]).is_file():
+        raise SystemExit(f"error: FILE: {sys.argv[2]} is not a file")
     marker, source = sys.argv[1], Path(sys.argv[2]).read_text()
     pages = documents_with(marker)
     if not pages:

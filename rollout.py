@@ -38,7 +38,7 @@ class NormalizedPolicy:
     def __call__(self, obs: np.ndarray, noise: Tensor | None = None) -> Prediction:
         s = self.stats
         x = (torch.as_tensor(obs, dtype=torch.float32) - s["obs_mean"]) / s["obs_std"]
-        pred = self.policy.predict(x, noise=noise)
+        pred = self.policy.predict(x, noise=noise if self.policy.config.objective == "flow" else None)
         origin = torch.as_tensor(obs[:, toy_env.AGENT_XY], dtype=torch.float32)  # (B, D)
         fused = pred.fused * s["act_std"] + s["act_mean"] + origin[:, None]
         per_h = pred.per_horizon * s["act_std"] + s["act_mean"] + origin[:, None, None]
@@ -117,5 +117,6 @@ def run_record(name: str, objective: str, horizons, execution: str, n_exec: int,
     return {"name": name, "objective": objective, "horizons": list(horizons), "execution": execution,
             "n_exec": n_exec, "r": r, "seed": seed,
             "episodes_per_task": len(next(iter(results.values())).success), "success": success,
+            "outcomes": {t: res.success.astype(int).tolist() for t, res in results.items()},
             "avg_success": float(np.mean(list(success.values()))),
             "throughput": float(np.mean([res.throughput for res in results.values()]))}

@@ -34,11 +34,11 @@ from typing import Callable
 
 import dataclasses
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
 
+import paired
 import report
 import toy_env
 import training
@@ -74,7 +74,7 @@ class StudyContext:
     eval_seeds: list[int]
     policy: Callable[..., NormalizedPolicy]  # (policy name, seed[, objective]) -> trained policy
     train_demos: dict[str, list]  # task -> the training demonstrations
-    out: object  # pathlib.Path of the run's folder
+    path: Callable[[str], object]  # a file name of the run's results -> where to write it (report.ResultSet)
     _fixed: dict = dataclasses.field(default_factory=dict)
 
     def fixed(self, name: str, seed: int) -> dict:
@@ -111,7 +111,7 @@ def study_dynamic(ctx: StudyContext) -> tuple[str, dict]:
             res = {t: evaluate(policy, t, ctx.eval_seeds, dynamic=dyn, noise_seed=seed) for t in ctx.tasks}
             runs.append(run_record(f"{DENSE} dynamic r={r}", cfg.objective, hs, "dynamic", cfg.dynamic_n, r,
                                    seed, res))
-    report.dynamic_figure(runs, ctx.out / "fig_study_dynamic.png")
+    report.dynamic_figure(runs, ctx.path("fig_study_dynamic.png"))
     md = (f"### Study `dynamic`: fixed prefixes against Algorithm 1 (n={cfg.dynamic_n}, m={cfg.dynamic_m}), "
           f"seeds {cfg.seeds}\n\n{report.success_table(runs, ctx.tasks)}\n")
     return md, {"runs": runs}
@@ -170,7 +170,7 @@ def study_thresholds(ctx: StudyContext) -> tuple[str, dict]:
           f"dynamic inference r={r}, n={cfg.dynamic_n}, m={cfg.dynamic_m}; success: {bool(res.success[0])}\n\n"
           "| replanning step | env step | executed actions | threshold |\n| --- | --- | --- | --- |\n"
           + "\n".join(lines) + "\n")
-    _rollout_figure(res.trace, task, ctx.out / "fig_study_thresholds.png")
+    _rollout_figure(res.trace, task, ctx.path("fig_study_thresholds.png"))
     return md, {"task": task, "r": r, "success": bool(res.success[0]), "steps": steps}
 
 
@@ -275,11 +275,29 @@ def study_gate_weights(ctx: StudyContext, steps: int = 3) -> tuple[str, dict]:
     task = ctx.tasks[-1]
     report.gate_figure({f"{task}, {label}": ctx.fixed(name, ctx.cfg.seeds[0])[task].alpha_mean
                         for label, name in (("with L_bal", DENSE), ("without L_bal", NO_BAL))},
-                       hs, ctx.out / "fig_study_gate_weights.png")
+                       hs, ctx.path("fig_study_gate_weights.png"))
     md = (f"### Study `gate-weights`: mean gate weight (%) per horizon over the first {steps} steps of each "
           f"chunk, fixed execution of {ctx.cfg.n_exec}, mean over seeds {ctx.cfg.seeds} (max std: the "
           f"largest std over seeds in the row)\n\n{head}" + "\n".join(lines) + "\n")
     return md, {"rows": rows, "horizons": hs, "steps": steps}
+
+
+def pairs(study: str, runs: list[dict]) -> list[tuple[str, str]]:
+    """The (a, b) policies whose paired difference a - b a study reports (paired.py)."""
+    names = list(dict.fromkeys(r["name"] for r in runs))
+    if study == "dynamic":
+        return [(n, f"{DENSE} fixed 5") for n in names if n != f"{DENSE} fixed 5"]
+    if study == "ate":
+        return [("baseline H=30 + ATE", "baseline H=30"), (f"{DENSE} + ATE", DENSE), (DENSE, "baseline H=30")]
+    if study == "regression":
+        return [(f"pi_reg {DENSE}", "pi_reg H=10"), (f"pi_reg {DENSE}", "pi_reg H=30")]
+    if study == "ablations":
+        return [(n, ABLATIONS[-1][0]) for n, _ in ABLATIONS[:-1]]
+    if study == "density":
+        return [(n, DENSITY[0][0]) for n, _ in DENSITY[1:]] + [(n, DENSITY[3][0]) for n, _ in DENSITY[1:] if n != DENSITY[3][0]]
+    if study == "max-horizon":
+        return [(MAX_HORIZON[i + 1][0], MAX_HORIZON[i][0]) for i in range(0, len(MAX_HORIZON), 2)]
+    return []
 
 
 STUDIES = {"dynamic": study_dynamic, "l1-error": study_l1_error, "thresholds": study_thresholds,
@@ -309,20 +327,26 @@ def run(cfg, tasks: list[str], eval_seeds: list[int], by_task: dict, trainer: tr
             cache[name, seed, objective] = NormalizedPolicy(trainer.get(name, seed, objective)[0], trainer.stats)
         return cache[name, seed, objective]
 
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    ctx = StudyContext(cfg, tasks, eval_seeds, policy, by_task, out)
-    sections, records = [], {}
-    for name in cfg.study:
-        t0 = time.perf_counter()
-        md, records[name] = STUDIES[name](ctx)
-        sections.append(md)
-        trainer.log("study", name=name, elapsed_s=time.perf_counter() - t0)
-    wall = time.perf_counter() - t_start
-    md = "\n".join(sections) + f"\nwall time: {wall:.0f} s\n"
-    print("\n" + md, flush=True)
-    report.write_text(out / "results.md", md)
-    result = {"config": dataclasses.asdict(cfg), "tasks": tasks, "wall_seconds": wall, "studies": records}
-    report.write_json(out / "results.json", result)
-    trainer.log("done", out=str(out), wall_s=wall)
+    with report.ResultSet(cfg.out) as files:  # every file of the set replaced together at the end
+        ctx = StudyContext(cfg, tasks, eval_seeds, policy, by_task, files.path)
+        sections, records = [], {}
+        for name in cfg.study:
+            t0 = time.perf_counter()
+            md, records[name] = STUDIES[name](ctx)
+            if pairs(name, records[name].get("runs", [])):
+                comps = [c for a, b in pairs(name, records[name]["runs"])
+                         for c in paired.compare(records[name]["runs"], a, b, tasks)]
+                records[name]["comparisons"] = comps
+                md += (f"\nPaired differences of success (points, a − b, 95% interval over the {len(cfg.seeds)} "
+                       f"training seed(s) and the episodes; see paired.py):\n\n"
+                       f"{report.comparison_table(comps, tasks)}\n")
+            sections.append(md)
+            trainer.log("study", name=name, elapsed_s=time.perf_counter() - t0)
+        wall = time.perf_counter() - t_start
+        md = "\n".join(sections) + f"\nwall time: {wall:.0f} s\n"
+        print("\n" + md, flush=True)
+        report.write_text(files.path("results.md"), md)
+        result = {"config": dataclasses.asdict(cfg), "tasks": tasks, "wall_seconds": wall, "studies": records}
+        report.write_json(files.path("results.json"), result)
+    trainer.log("done", out=cfg.out, wall_s=wall)
     return result

@@ -83,7 +83,7 @@ class ToyEnv(gym.Env):
         self.max_steps = MAX_STEPS[task]
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (OBS_DIM,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
-        self.space = None
+        self.space, self.done = None, False
 
     # -- world -------------------------------------------------------------------------
 
@@ -155,12 +155,14 @@ class ToyEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self._build(*self._sample_layout(self.np_random))
-        self.steps = 0
+        self.steps, self.done = 0, False
         return self._obs(), self._info()
 
     def step(self, action):
         if self.space is None:
-            raise RuntimeError("step() called before reset()")
+            raise gym.error.ResetNeeded("step() called before reset()")
+        if self.done:
+            raise gym.error.ResetNeeded("step() called after the episode ended (terminated or truncated); call reset()")
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (ACT_DIM,):
             raise ValueError(f"action: expected shape ({ACT_DIM},), got {a.shape}")
@@ -177,6 +179,7 @@ class ToyEnv(gym.Env):
         info = self._info()
         terminated = info["is_success"]
         truncated = (not terminated) and self.steps >= self.max_steps
+        self.done = terminated or truncated
         return self._obs(), float(terminated), terminated, truncated, info
 
     def state(self) -> dict[str, np.ndarray]:
@@ -212,6 +215,8 @@ class ToyEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
+        if self.space is None:
+            raise gym.error.ResetNeeded("render() called before reset(): there is no scene to draw yet")
         px = 200
         yy, xx = np.mgrid[0:px, 0:px]
         img = np.full((px, px, 3), 245, np.uint8)

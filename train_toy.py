@@ -8,18 +8,16 @@ Inference"):
 
     config -> demonstrations -> dataset of chunks -> training -> evaluation -> report
 
-    python train_toy.py            # the default run (flow matching), about 10 minutes
+    python train_toy.py            # the default run (flow matching), about 5 minutes
     python train_toy.py --quick    # a smoke run through every code path, seconds
     torchrun --standalone --nproc_per_node=2 train_toy.py   # data parallel (see distributed.py)
 """
 
 from __future__ import annotations
 
-import argparse
-import ast
 import dataclasses
-import inspect
 import json
+import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -28,14 +26,16 @@ from pathlib import Path
 import torch
 
 import distributed
+import paired
 import report
 import studies
 import toy_env
 from checkpoints import CheckpointError
+from cli import check_at_least, parser_for
 from data import build_dataset, data_stats
 from moh import horizons_from_stride
 from rollout import NormalizedPolicy, evaluate, run_record
-from training import Log, Trainer
+from training import Log, Trainer, checkpoint_path
 
 # ---------------------------------------------------------------------------------------
 # Configuration
@@ -85,38 +85,38 @@ class Config:
     balance_stats: str = "global"
     """Under torchrun: L_bal on usage averaged over all ranks ("global") or per rank ("local")."""
     n_exec: int = 5
-    """Actions executed per chunk with fixed execution (the paper's 5)."""
+    """Actions executed per chunk with fixed execution (the paper's 5); more than the shortest
+    policy's chunk (H = 10) is an error, not capped."""
     dynamic_r: list[float] = field(default_factory=lambda: [1.0, 1.1, 1.2, 1.4])
     """Scaling ratios r of dynamic inference (Algorithm 1)."""
     dynamic_n: int = 5
-    """Algorithm 1's minimum executed steps n."""
+    """Algorithm 1's minimum executed steps n (at most the chunk length 30 of MoH{3..30})."""
     dynamic_m: int = 5
-    """Algorithm 1's minimum active horizons m."""
-    threads: int = 2
-    """torch threads (the machine has 2 cores)."""
+    """Algorithm 1's minimum active horizons m (at most the 10 horizons of MoH{3..30})."""
+    threads: int = 1
+    """torch threads of each process that trains or evaluates. The numbers depend on it (float
+    sums split differently), not on --jobs; 1 keeps a busy core from stalling the run."""
     jobs: int = 2
-    """--study: policies without a checkpoint are trained this many at a time, in worker
-    processes of threads // jobs torch threads each."""
+    """Processes that train, then evaluate, policies at a time (spawned workers)."""
     study: list[str] = field(default_factory=list)
     """Run these analyses of the paper instead of the default tables ("all" for every one; see studies.py)."""
 
     def __post_init__(self):
-        positive = ["demos_per_task", "episodes_per_task", "width", "depth", "heads", "context_tokens",
-                    "train_steps", "batch_size", "n_exec", "dynamic_n", "dynamic_m", "threads", "jobs"]
-        for name in positive:
-            if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')}: expected an integer >= 1, got {getattr(self, name)}")
-        for name in ("lr", "min_lr", "grad_clip"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"--{name.replace('_', '-')}: expected a number > 0, got {getattr(self, name)}")
+        check_at_least(self, {name: 1 for name in ("demos_per_task", "episodes_per_task", "width", "depth", "heads",
+                                                    "context_tokens", "train_steps", "batch_size", "n_exec",
+                                                    "dynamic_n", "dynamic_m", "threads", "jobs")})
+        check_at_least(self, {"eval_seed": 0, "warmup_steps": 0, "weight_decay": 0})
+        check_at_least(self, {"lr": 0, "min_lr": 0, "grad_clip": 0}, strictly=True)
+        if self.min_lr > self.lr:
+            raise ValueError(f"--min-lr: expected at most --lr={self.lr}, got {self.min_lr}")
         if self.balance_stats not in ("global", "local"):
             raise ValueError(f"--balance-stats: expected 'global' or 'local', got {self.balance_stats!r}")
         if self.objective not in ("flow", "regression"):
             raise ValueError(f"--objective: expected 'flow' or 'regression', got {self.objective!r}")
         if not self.seeds or any(s < 0 for s in self.seeds) or len(set(self.seeds)) != len(self.seeds):
             raise ValueError(f"--seeds: expected distinct integers >= 0, got {self.seeds}")
-        if not self.dynamic_r or any(not r > 0 for r in self.dynamic_r):
-            raise ValueError(f"--dynamic-r: expected numbers > 0, got {self.dynamic_r}")
+        if not self.dynamic_r or any(not (r > 0 and math.isfinite(r)) for r in self.dynamic_r):
+            raise ValueError(f"--dynamic-r: expected finite numbers > 0, got {self.dynamic_r}")
         if "all" in self.study:
             self.study = list(studies.STUDIES)
         unknown = [s for s in self.study if s not in studies.STUDIES]
@@ -124,6 +124,22 @@ class Config:
             raise ValueError(f"--study: expected names from {list(studies.STUDIES)} or 'all', got {unknown}")
         if self.width % self.heads or self.width % 2:
             raise ValueError(f"--width: expected an even multiple of --heads={self.heads}, got {self.width}")
+        shortest = min(SPECS[n]["horizons"][-1] for n in self.policy_names())
+        if self.n_exec > shortest:
+            raise ValueError(f"--n-exec: expected at most {shortest}, the shortest chunk of this run's policies, "
+                             f"got {self.n_exec}")
+        dense = SPECS[studies.DENSE]["horizons"]  # the policy that runs dynamic inference
+        if self.dynamic_n > dense[-1]:
+            raise ValueError(f"--dynamic-n: expected at most {dense[-1]}, the chunk of {studies.DENSE}, got {self.dynamic_n}")
+        if self.dynamic_m > len(dense):
+            raise ValueError(f"--dynamic-m: expected at most {len(dense)}, the horizons of {studies.DENSE}, "
+                             f"got {self.dynamic_m}")
+
+    def policy_names(self) -> list[str]:
+        """The policies this run trains and evaluates."""
+        if not self.study:
+            return [name for name, _ in POLICIES]
+        return list(dict.fromkeys(n for s in self.study for n, _ in studies.NEEDS[s]))
 
 
 QUICK = dict(demos_per_task=3, episodes_per_task=3, width=16, depth=1, heads=2, train_steps=12,
@@ -131,39 +147,16 @@ QUICK = dict(demos_per_task=3, episodes_per_task=3, width=16, depth=1, heads=2, 
 
 # The policies of the default run: (name, horizons), the paper's Fig. 1 and Table 1 settings.
 POLICIES = [("H=10", (10,)), ("H=20", (20,)), ("H=30", (30,)),
-            ("MoH{10,20,30}", (10, 20, 30)), ("MoH{3..30}", horizons_from_stride(30, 3))]
-
+            ("MoH{10,20,30}", (10, 20, 30)), (studies.DENSE, horizons_from_stride(30, 3))]
+SINGLES, MIXTURES = [n for n, hs in POLICIES if len(hs) == 1], [n for n, hs in POLICIES if len(hs) > 1]
 
 # Every policy a run can train by name: the default run's and the studies' variants.
 SPECS = {**{n: {"horizons": hs} for n, hs in POLICIES}, **studies.STUDY_POLICIES}
 
 
-def _field_docs(cls) -> dict[str, str]:
-    """The docstring under each dataclass field, for --help."""
-    docs, body = {}, ast.parse(inspect.getsource(cls)).body[0].body
-    for node, nxt in zip(body, body[1:]):
-        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
-            docs[node.target.id] = nxt.value.value
-    return docs
-
-
 def parse_config(argv: list[str] | None = None) -> Config:
-    """Build the CLI from Config; unknown flags are errors; --quick sets QUICK unless overridden."""
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0], argument_default=argparse.SUPPRESS,
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    docs = _field_docs(Config)
-    for f in dataclasses.fields(Config):
-        flag, default = "--" + f.name.replace("_", "-"), Config.__dataclass_fields__[f.name]
-        value = default.default_factory() if default.default_factory is not dataclasses.MISSING else default.default
-        help_text = f"{docs.get(f.name, '')} (default: {value})"
-        if f.type == "bool":
-            parser.add_argument(flag, action="store_true", help=help_text)
-        elif f.type.startswith("list"):
-            item = {"list[int]": int, "list[float]": float, "list[str]": str}[f.type]
-            parser.add_argument(flag, nargs="+", type=item, help=help_text)
-        else:
-            parser.add_argument(flag, type={"int": int, "float": float, "str": str}[f.type], help=help_text)
-    given = vars(parser.parse_args(argv))
+    """The CLI built from Config; unknown flags are errors; --quick sets QUICK unless overridden."""
+    given = vars(parser_for(Config, __doc__.split("\n")[0]).parse_args(argv))
     values = {**(QUICK if given.get("quick") else {}), **given}
     if values.get("study") and "seeds" not in given and not values.get("quick"):
         values["seeds"] = [0, 1, 2]  # studies report mean +- std over 3 seeds by default
@@ -180,104 +173,103 @@ def parse_config(argv: list[str] | None = None) -> Config:
 # ---------------------------------------------------------------------------------------
 
 
+def evaluate_one(trainer: Trainer, name: str, seed: int, execution: str, r: float | None) -> tuple:
+    """One (trained) policy, one execution setting, every task: (run record, gate weights, seconds)."""
+    t0, cfg = time.perf_counter(), trainer.cfg
+    policy = NormalizedPolicy(trainer.get(name, seed)[0], trainer.stats)
+    dyn = None if r is None else {"r": r, "n": cfg.dynamic_n, "m": cfg.dynamic_m}
+    n_exec = cfg.n_exec if r is None else cfg.dynamic_n
+    eval_seeds = list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task))
+    results = {t: evaluate(policy, t, eval_seeds, n_exec=n_exec, dynamic=dyn, noise_seed=seed) for t in toy_env.TASKS}
+    label = name if r is None else f"{name} dynamic r={r}"
+    alphas = {t: res.alpha_mean.round(5).tolist() for t, res in results.items()}
+    record = run_record(label, cfg.objective, policy.horizons, execution, n_exec, r, seed, results)
+    return record, alphas, time.perf_counter() - t0
+
+
+def comparisons(runs: list[dict], cfg: Config) -> list[dict]:
+    """The default run's paired comparisons (paired.py): every MoH set against every single
+    horizon and the dense set against the sparse one, the best single horizon against the worst
+    on each task, dynamic against fixed."""
+    tasks, out = list(toy_env.TASKS), []
+    for mixture in MIXTURES:
+        for single in SINGLES:
+            out += paired.compare(runs, mixture, single, tasks)
+    out += paired.compare(runs, studies.DENSE, "MoH{10,20,30}", tasks)
+    out += paired.best_against_worst(runs, SINGLES, tasks)
+    for r in cfg.dynamic_r:
+        out += paired.compare(runs, f"{studies.DENSE} dynamic r={r}", studies.DENSE, tasks)
+    return out
+
+
 def main(argv: list[str] | None = None) -> dict:
     try:
         cfg = parse_config(argv)
         world = distributed.init_from_env()  # this process's place under torchrun (a world of one otherwise)
         world.shard(cfg.batch_size)  # the global batch must split evenly over the ranks
+        if world.main:
+            report.prepare_output(cfg.out, cfg.ckpt_dir)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
-    torch.set_num_threads(max(1, cfg.threads // world.size))  # the cores are shared by the ranks
-    t_start, log = time.perf_counter(), Log(world.main)
+    torch.set_num_threads(cfg.threads)
+    t_start, log, phases = time.perf_counter(), Log(world.main), report.Phases()
     if world.main:
         print("config " + json.dumps(dataclasses.asdict(cfg)), flush=True)
     log("dist", world_size=world.size, rank=world.rank, balance_stats=cfg.balance_stats,
-        threads_per_rank=torch.get_num_threads())
+        threads_per_process=torch.get_num_threads(), jobs=cfg.jobs)
     tasks = list(toy_env.TASKS)
-    eval_seeds = list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task))
 
     # -- demonstrations and the dataset --
-    t0 = time.perf_counter()
-    demos, by_task = [], {}
-    for i, task in enumerate(tasks):
-        by_task[task] = toy_env.collect_demos(task, cfg.demos_per_task, seed=0)
-        demos += by_task[task]
-        el = time.perf_counter() - t0
-        log("demos", task=task, episodes=cfg.demos_per_task, elapsed_s=el, eta_s=el / (i + 1) * (len(tasks) - i - 1))
-    # Chunks as long as the longest policy needs (a policy trains on their first H steps); the
-    # statistics come from the default run's 30-step chunks, whatever policies are trained.
-    H_default = max(h[-1] for _, h in POLICIES)
-    H_data = max([H_default] + [SPECS[n]["horizons"][-1] for s in cfg.study for n, _ in studies.NEEDS[s]])
-    obs, chunks = build_dataset(demos, H_data)
-    stats = data_stats(obs, chunks[:, :H_default])
-    obs_n = (obs - stats["obs_mean"]) / stats["obs_std"]
-    chunks_n = (chunks - stats["act_mean"]) / stats["act_std"]
-    log("data", samples=len(obs), chunk=H_data, fill="last-action")
+    with phases("demonstrations"):
+        by_task = {task: toy_env.collect_demos(task, cfg.demos_per_task, seed=0) for task in tasks}
+        # Chunks as long as the longest policy needs (a policy trains on their first H steps); the
+        # statistics come from the default run's 30-step chunks, whatever policies are trained.
+        H_default = max(SPECS[n]["horizons"][-1] for n in SINGLES)
+        H_data = max(SPECS[n]["horizons"][-1] for n in [*cfg.policy_names(), *SINGLES])
+        obs, chunks = build_dataset([d for task in tasks for d in by_task[task]], H_data)
+        stats = data_stats(obs, chunks[:, :H_default])
+    log("data", samples=len(obs), chunk=H_data, fill="last-action", elapsed_s=phases.seconds["demonstrations"])
+    obs_n, chunks_n = (obs - stats["obs_mean"]) / stats["obs_std"], (chunks - stats["act_mean"]) / stats["act_std"]
     trainer = Trainer(cfg, obs_n, chunks_n, stats, SPECS, world, log)
     if cfg.study:
         if world.size > 1:
             raise SystemExit("error: --study runs in one process, not under torchrun")
+        eval_seeds = list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task))
         return studies.run(cfg, tasks, eval_seeds, by_task, trainer, t_start)
-    if world.main:
+    with phases("expert"):
         expert = {t: toy_env.expert_success_rate(t, cfg.episodes_per_task, cfg.eval_seed) for t in tasks}
-        log("expert", **{f"success/{t}": v for t, v in expert.items()})
+    log("expert", **{f"success/{t}": v for t, v in expert.items()})
 
-    # -- training and evaluation of every policy --
-    runs, alphas, n_cached = [], {}, 0
-    jobs = [(seed, name, hs) for seed in cfg.seeds for name, hs in POLICIES]
-    t_jobs = time.perf_counter()
-    for j, (seed, name, hs) in enumerate(jobs):
-        policy, cached = trainer.get(name, seed)
-        n_cached += cached
-        if not world.main:  # rank 0 alone evaluates; the others wait for it, then train the next
-            world.barrier()
-            continue
-        wrapped = NormalizedPolicy(policy, stats)
-        settings = [("fixed", cfg.n_exec, None)]
-        if name == "MoH{3..30}":
-            settings += [("dynamic", cfg.dynamic_n, r) for r in cfg.dynamic_r]
-        for execution, n_exec, r in settings:
-            dyn = None if r is None else {"r": r, "n": cfg.dynamic_n, "m": cfg.dynamic_m}
-            results = {t: evaluate(wrapped, t, eval_seeds, n_exec=n_exec, dynamic=dyn, noise_seed=seed)
-                       for t in tasks}
-            label = name if execution == "fixed" else f"{name} dynamic r={r}"
-            runs.append(run_record(label, cfg.objective, hs, execution, n_exec, r, seed, results))
-            if execution == "fixed" and len(hs) > 1 and seed == cfg.seeds[0]:
-                alphas[name] = {t: res.alpha_mean.round(5).tolist() for t, res in results.items()}
-            el = time.perf_counter() - t_jobs
-            log("eval", run=label, seed=seed, cached=cached, avg_success=runs[-1]["avg_success"],
-                throughput=runs[-1]["throughput"], elapsed_s=el, eta_s=el / (j + 1) * (len(jobs) - j - 1))
-        world.barrier()
+    # -- training (workers, or every rank together under torchrun), then evaluation on rank 0 --
+    names = [(name, seed) for seed in cfg.seeds for name, _ in POLICIES]
+    n_cached = sum(checkpoint_path(name, cfg, seed).exists() for name, seed in names)
+    with phases("training"):
+        trained = trainer.pretrain([(name, seed, None) for name, seed in names])
+    phases.seconds.update({f"train {name} seed {seed}": el for (name, seed), el in trained.items()})
     if not world.main:
         distributed.close(world)
         return {}
+    settings = [(name, seed, "fixed", None) for name, seed in names]
+    settings += [(studies.DENSE, seed, "dynamic", r) for seed in cfg.seeds for r in cfg.dynamic_r]
+    runs, alphas = [], {}
+    with phases("evaluation"):
+        for (name, seed, execution, r), (record, alpha, el) in zip(settings, trainer.map(evaluate_one, settings)):
+            runs.append(record)
+            phases.seconds[f"evaluate {record['name']} seed {seed}"] = el
+            if execution == "fixed" and name in MIXTURES and seed == cfg.seeds[0]:
+                alphas[name] = alpha
+            log("eval", run=record["name"], seed=seed, avg_success=record["avg_success"],
+                throughput=record["throughput"], eval_s=el)
 
-    # -- report --
-    out = Path(cfg.out)
-    result = {"config": dataclasses.asdict(cfg), "tasks": tasks, "expert_success": expert,
-              "wall_seconds": time.perf_counter() - t_start, "runs": runs,
-              "gate_weights": alphas, "checkpoints_reused": n_cached}
-    fixed = [r for r in runs if r["execution"] == "fixed"]
-    dynamic = [r for r in runs if r["execution"] == "dynamic" or r["name"] == "MoH{3..30}"]
-    md = (f"### Success rates ({cfg.objective}, fixed execution of {cfg.n_exec} actions, "
-          f"{cfg.episodes_per_task} episodes per task, seeds {cfg.seeds})\n\n"
-          f"{report.success_table(fixed, tasks)}\n\n"
-          f"### Dynamic inference (MoH{{3..30}}, Algorithm 1 with n={cfg.dynamic_n}, m={cfg.dynamic_m})\n\n"
-          f"{report.success_table(dynamic, tasks)}\n\n"
-          f"### Scripted experts (the same episode seeds)\n\n{report.expert_table(expert, cfg.episodes_per_task)}\n\n"
-          f"wall time: {result['wall_seconds']:.0f} s ({len(jobs) - n_cached} policies trained, "
-          f"{n_cached} loaded from checkpoints)\n")
+    # -- report: one set of files, replaced together --
+    result = {"config": dataclasses.asdict(cfg), "tasks": tasks, "expert_success": expert, "runs": runs,
+              "comparisons": comparisons(runs, cfg), "gate_weights": alphas, "checkpoints_reused": n_cached,
+              "policies_trained": len(names) - n_cached}
+    with report.ResultSet(cfg.out) as files:
+        md = report.write_default_run(result, list(SPECS[studies.DENSE]["horizons"]), files, phases, t_start)
     print("\n" + md, flush=True)
-    report.write_text(out / "results.md", md)
-    report.horizon_figure(fixed, tasks, out / "fig_horizons.png")
-    report.dynamic_figure(dynamic, out / "fig_dynamic.png")
-    if "MoH{3..30}" in alphas:
-        report.gate_figure(alphas["MoH{3..30}"], list(POLICIES[-1][1]), out / "fig_gate_weights.png")
-    report.tasks_figure(out / "fig_tasks.png")
-    result["wall_seconds"] = time.perf_counter() - t_start
-    report.write_json(out / "results.json", result)
-    log("done", out=str(out), wall_s=result["wall_seconds"])
+    log("done", out=cfg.out, wall_s=time.perf_counter() - t_start)
     distributed.close(world)
     return result
 
@@ -289,6 +281,6 @@ if __name__ == "__main__":
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(1) from None
     except KeyboardInterrupt:
-        print("interrupted: no file was left half-written; rerun with the same --out to reuse checkpoints",
-              file=sys.stderr)
+        print("interrupted: the output folder holds the previous complete set of results (or the new one); "
+              "rerun with the same --out to reuse checkpoints", file=sys.stderr)
         raise SystemExit(130) from None

@@ -85,9 +85,15 @@ def train_policy(pcfg: PolicyConfig, obs: Tensor, chunks: Tensor, cfg, seed: int
         if pcfg.objective == "flow":  # drawn here, in the order policy.loss would draw them
             flow["noise"] = torch.randn((cfg.batch_size, H, pcfg.act_dim), generator=gen)[rows]
             flow["tau"] = sample_tau(cfg.batch_size, gen)[rows]
-        loss, terms = model(obs[idx[rows]], chunks[idx[rows], :H], **flow)
+        try:
+            loss, terms = model(obs[idx[rows]], chunks[idx[rows], :H], **flow)
+        except ValueError as e:  # the inputs are finite, normalized data: a non-finite inside is divergence
+            if "NaN or inf" not in str(e):
+                raise
+            loss = torch.tensor(float("nan"))
         if not torch.isfinite(loss):
-            raise FloatingPointError(f"{name}: loss became {loss.item()} at step {step}")
+            raise FloatingPointError(f"{name}: loss became non-finite at step {step} (the weights diverged); "
+                                     f"try a lower --lr than {cfg.lr}")
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.grad_clip)
@@ -159,29 +165,41 @@ class Trainer:
         self.world.barrier()
         return policy, False
 
-    def pretrain(self, jobs: list[tuple[str, int, str | None]]) -> None:
-        """Train the (name, seed, objective) policies that have no checkpoint yet, cfg.jobs at a
-        time in worker processes, longest first; `get` then loads them from their checkpoints.
-        A worker runs threads // jobs torch threads, so its weights can differ from an in-process
-        training's in the last float bits (the checkpoint key does not include threads)."""
-        cfg = self.cfg
+    def map(self, fn, jobs: list[tuple]):
+        """fn(trainer, *job) for every job, in order: cfg.jobs at a time in spawned worker
+        processes of cfg.threads torch threads each, or here when cfg.jobs is 1 or there is one
+        job. `fn` must be a module-level function (it is pickled by name); a worker gets a copy
+        of the trainer as a world of one, so only the main process of a single-process run uses
+        workers."""
+        if self.cfg.jobs < 2 or len(jobs) < 2 or self.world.size > 1:
+            yield from (fn(self, *job) for job in jobs)
+            return
+        worker = dataclasses.replace(self, world=distributed.World())
+        with multiprocessing.get_context("spawn").Pool(self.cfg.jobs) as pool:
+            yield from pool.imap(_in_worker, [(fn, worker, job) for job in jobs])
+
+    def pretrain(self, jobs: list[tuple[str, int, str | None]]) -> dict[tuple[str, int], float]:
+        """Train the (name, seed, objective) policies that have no checkpoint yet, longest first,
+        `cfg.jobs` at a time (see `map`; here, one after the other, with one job or under
+        torchrun); `get` then loads them. Returns the training seconds of each (name, seed)."""
         todo = [(name, seed, objective) for name, seed, objective in jobs
-                if not checkpoint_path(name, for_objective(cfg, objective), seed).exists()]
-        if cfg.jobs < 2 or len(todo) < 2:
-            return  # trained in-process when first used
+                if not checkpoint_path(name, for_objective(self.cfg, objective), seed).exists()]
         todo.sort(key=lambda j: -sum(self.spec(j[0])["horizons"]))  # token count ~ training cost
-        t0 = time.perf_counter()
-        worker = dataclasses.replace(self, world=distributed.World())  # a world of one, picklable
-        with multiprocessing.get_context("spawn").Pool(cfg.jobs) as pool:
-            for i, (name, seed, el) in enumerate(pool.imap_unordered(_train_in_worker, [(worker, *j) for j in todo])):
-                self.log("pretrain", run=name, seed=seed, train_s=el, done=f"{i + 1}/{len(todo)}",
-                         elapsed_s=time.perf_counter() - t0)
+        t0, seconds = time.perf_counter(), {}
+        for i, (name, seed, el) in enumerate(self.map(_train_one, todo)):
+            seconds[name, seed] = el
+            self.log("pretrain", run=name, seed=seed, train_s=el, done=f"{i + 1}/{len(todo)}",
+                     elapsed_s=time.perf_counter() - t0)
+        return seconds
 
 
-def _train_in_worker(job) -> tuple[str, int, float]:
-    """One policy trained and checkpointed in a worker process of `Trainer.pretrain`."""
-    trainer, name, seed, objective = job
-    torch.set_num_threads(max(1, trainer.cfg.threads // trainer.cfg.jobs))
+def _in_worker(job):
+    fn, trainer, args = job
+    torch.set_num_threads(trainer.cfg.threads)
+    return fn(trainer, *args)
+
+
+def _train_one(trainer: Trainer, name: str, seed: int, objective: str | None) -> tuple[str, int, float]:
     t0 = time.perf_counter()
     trainer.get(name, seed, objective)
     return name, seed, time.perf_counter() - t0

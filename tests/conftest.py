@@ -1,4 +1,4 @@
-"""Shared test settings: the hypothesis profiles, and torch on a fixed, small thread count."""
+"""Shared test settings: the hypothesis profiles, and torch on one thread (as train_toy.py)."""
 
 import os
 
@@ -14,4 +14,4 @@ settings.register_profile(
 settings.register_profile("dev", deadline=None, max_examples=200)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
-torch.set_num_threads(2)
+torch.set_num_threads(1)  # as train_toy.py: one thread per process keeps a busy core from stalling the suite

@@ -102,10 +102,10 @@ def test_batched_prediction_equals_one_sample_at_a_time(objective, hs):
     B = 10  # above the auto threshold: the batch runs pad-free, single rows run padded
     gen = torch.Generator().manual_seed(4)
     obs = torch.randn(B, OBS, generator=gen)
-    noise = torch.randn(B, hs[-1], ACT, generator=gen)
+    noise = torch.randn(B, hs[-1], ACT, generator=gen) if objective == "flow" else None
     batched = policy.predict(obs, noise=noise)
     for b in range(B):
-        row = policy.predict(obs[b:b + 1], noise=noise[b:b + 1])
+        row = policy.predict(obs[b:b + 1], noise=None if noise is None else noise[b:b + 1])
         for name, full, single in zip(batched._fields, batched, row):
             torch.testing.assert_close(full[b:b + 1], single, atol=1e-5, rtol=1e-5, msg=name)
 

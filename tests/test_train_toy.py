@@ -3,6 +3,8 @@ Setup"), on the toy tasks: a quick run through every code path, its results sche
 reproducibility, and checkpoints that are never half-written nor silently reused."""
 
 import json
+import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -25,6 +27,9 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("quick")
+    (out / "checkpoints").mkdir()
+    for stray in (out / ".results.json.abc123.tmp", out / "checkpoints" / ".flow-H10-seed0.pt.xyz.tmp"):
+        stray.write_bytes(b"")  # what a killed write leaves behind: removed by the next run
     proc = subprocess.run([sys.executable, "train_toy.py", "--quick", "--out", str(out)], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -48,6 +53,22 @@ def test_quick_run_writes_results_matching_the_schema(quick_run):
         else:
             assert r["r"] > 0 and r["horizons"] == list(range(3, 31, 3)) and 5 <= r["throughput"] <= 30
     assert sum(r["execution"] == "dynamic" for r in res["runs"]) == len(res["config"]["dynamic_r"])
+    for r in res["runs"]:  # per-episode outcomes, in episode-seed order, that give the rates back
+        assert set(r["outcomes"]) == set(toy_env.TASKS)
+        for task, outcomes in r["outcomes"].items():
+            assert len(outcomes) == r["episodes_per_task"] and set(outcomes) <= {0, 1}
+            assert np.mean(outcomes) == pytest.approx(r["success"][task])
+    pairs = {(c["a"], c["b"]) for c in res["comparisons"]}
+    for mixture in ("MoH{10,20,30}", "MoH{3..30}"):
+        assert {(mixture, single) for single in ("H=10", "H=20", "H=30")} <= pairs
+    assert {(f"MoH{{3..30}} dynamic r={r}", "MoH{3..30}") for r in res["config"]["dynamic_r"]} <= pairs
+    assert {c["task"] for c in res["comparisons"]} == {*toy_env.TASKS, "average"}
+    for c in res["comparisons"]:
+        assert set(c) == {"a", "b", "task", "diff", "ci95", "seeds", "episodes_per_task"}
+        assert -1 <= c["ci95"][0] <= c["diff"] <= c["ci95"][1] <= 1 and c["seeds"] == 1
+    assert {"demonstrations", "training", "evaluation", "figures"} <= set(res["phase_seconds"])
+    claims = (out / "claims.md").read_text()
+    assert all(f"| {c} |" in claims for c in ("C1a", "C1b", "C2", "C3", "C4", "C5", "C6", "C7", "C8"))
     for name in ("results.md", "fig_horizons.png", "fig_dynamic.png", "fig_gate_weights.png", "fig_tasks.png"):
         assert (out / name).stat().st_size > 0, name
     assert len(list((out / "checkpoints").glob("*.pt"))) == 5
@@ -59,8 +80,15 @@ def test_rerun_reuses_matching_checkpoints_and_reproduces_the_numbers(quick_run,
     out, _ = quick_run
     first = json.loads((out / "results.json").read_text())
     again = tt.main(["--quick", "--out", str(out)])
-    assert "cached=False" not in capsys.readouterr().out
+    assert "phase=train" not in capsys.readouterr().out and again["checkpoints_reused"] == 5
     assert again["runs"] == first["runs"] and again["expert_success"] == first["expert_success"]
+    assert again["comparisons"] == first["comparisons"]
+
+
+def test_workers_and_one_process_give_identical_results(quick_run, tmp_path):
+    out, _ = quick_run  # trained and evaluated in 2 worker processes of one thread each
+    alone = tt.main(["--quick", "--jobs", "1", "--out", str(tmp_path)])
+    assert alone["runs"] == json.loads((out / "results.json").read_text())["runs"]
 
 
 def tiny_setup(seed=0):
@@ -196,3 +224,76 @@ def test_every_study_runs_in_quick_mode_and_writes_its_table(tmp_path):
 def test_an_unknown_study_is_a_one_line_error():
     proc = subprocess.run([sys.executable, "train_toy.py", "--study", "nope"], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 2 and "--study" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--dynamic-n", "40"], "--dynamic-n: expected at most 30"),
+    (["--dynamic-m", "11"], "--dynamic-m: expected at most 10"),
+    (["--n-exec", "11"], "--n-exec: expected at most 10"),
+    (["--eval-seed", "-1"], "--eval-seed: expected an integer >= 0"),
+    (["--weight-decay", "-0.1"], "--weight-decay: expected a finite number >= 0"),
+    (["--warmup-steps", "-1"], "--warmup-steps: expected an integer >= 0"),
+    (["--lr", "0.1", "--min-lr", "0.2"], "--min-lr: expected at most --lr=0.1"),
+    (["--lr", "inf"], "--lr: expected a finite number > 0"),
+    (["--lr", "nan"], "--lr: expected a finite number > 0"),
+    (["--dynamic-r", "1.1", "inf"], "--dynamic-r: expected finite numbers > 0"),
+])
+def test_every_flag_is_checked_before_any_work_with_one_line(args, message, tmp_path, capsys):
+    with pytest.raises(SystemExit) as stop:
+        tt.main([*args, "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "out").exists(), "nothing may be written before the flags are checked"
+
+
+def test_an_unwritable_output_folder_fails_at_once_with_one_line(tmp_path, capsys):
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    for out in (a_file, tmp_path / ("x" * 300), Path("/proc/no-such-folder")):
+        with pytest.raises(SystemExit) as stop:
+            tt.main(["--quick", "--out", str(out)])
+        err = capsys.readouterr().err
+        assert stop.value.code == 2 and err.startswith("error: cannot write to ") and err.count("\n") == 1, err
+
+
+def test_a_result_set_is_replaced_whole_or_not_at_all(tmp_path, monkeypatch):
+    with report.ResultSet(tmp_path) as files:
+        report.write_text(files.path("results.md"), "old")
+        report.write_text(files.path("results.json"), "old")
+    with pytest.raises(RuntimeError):  # a failure while the new set is written: the old set stays
+        with report.ResultSet(tmp_path) as files:
+            report.write_text(files.path("results.md"), "new")
+            raise RuntimeError
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results.json", "results.md"]
+    assert (tmp_path / "results.md").read_text() == "old"
+    real_replace = os.replace
+
+    def interrupted_replace(src, dst):  # Ctrl-C arrives while the set is being renamed into place
+        os.kill(os.getpid(), signal.SIGINT)
+        real_replace(src, dst)
+
+    with pytest.raises(KeyboardInterrupt):
+        with report.ResultSet(tmp_path) as files:
+            report.write_text(files.path("results.md"), "new")
+            report.write_text(files.path("results.json"), "new")
+            monkeypatch.setattr(os, "replace", interrupted_replace)
+    assert {p.name: p.read_text() for p in tmp_path.iterdir()} == {"results.md": "new", "results.json": "new"}
+
+
+@pytest.mark.parametrize("damage", ["extra tensor", "missing statistics", "wrong shape"])
+def test_a_checkpoint_whose_key_matches_but_tensors_do_not_is_refused(tmp_path, damage):
+    cfg, pcfg, obs, chunks, stats = tiny_setup()
+    policy = training.train_policy(pcfg, obs, chunks, cfg, seed=0, name="x")
+    key = training.train_key(pcfg, cfg, 0)
+    path = tmp_path / "x.pt"
+    save_checkpoint(path, key, policy, stats)
+    ckpt = torch.load(path, weights_only=True)
+    if damage == "extra tensor":
+        ckpt["state_dict"]["old.weight"] = torch.zeros(2)
+    elif damage == "missing statistics":
+        del ckpt["stats"]
+    else:
+        ckpt["state_dict"]["pos"] = torch.zeros(1, 1)
+    torch.save(ckpt, path)
+    with pytest.raises(CheckpointError, match="cannot read checkpoint .*delete it to retrain"):
+        load_checkpoint(path, key)

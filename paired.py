@@ -1,0 +1,174 @@
+"""Paired comparisons of two policies evaluated on the same episodes: the difference and its 95% interval.
+
+Reading order: plumbing for the results, read with `report.py`; nothing here is the method.
+Every policy of a run is evaluated on the same episode seeds (and, over several training seeds,
+the same ones for every training seed), so two policies are compared episode by episode: the
+difference d[s, e] = a[s, e] - b[s, e] of their outcomes (0 or 1) on training seed s and episode
+e varies far less than either success rate, because the hard episodes are hard for both.
+
+The interval. The mean difference d.. has two sources of noise: which training seeds were drawn
+(d_s., the per-seed means, vary) and which episodes were drawn (d_.e, the per-episode means over
+seeds, vary). Its variance is estimated as the sum of both one-way estimates,
+
+    Var(d..) ~= var_s(d_s.) / S + var_e(d_.e) / E        (each with the unbiased n - 1 divisor)
+
+which for seeds and episodes crossed at random counts their interaction twice, so it errs on the
+wide side. The 95% interval is d.. +- t * sqrt(Var), with Student's t at the Welch-Satterthwaite
+degrees of freedom of that sum: with 3 training seeds and a large seed term, t is near 4.3, not
+1.96. With one training seed the seed term cannot be estimated and is left out: the interval
+then covers only the episodes (say so wherever it is shown). For the average over tasks the unit
+is (seed, episode index) with the difference averaged over the tasks. Two policies that agree on
+every one of n pairs get +- 3 / n (the rule of three) instead of a zero-width interval, and every
+interval is clipped to [-1, 1], where a difference of two rates lies.
+
+Shapes: S training seeds, E episodes, T tasks.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def t_quantile(p: float, df: float) -> float:
+    """The p-quantile (p in (0.5, 1)) of Student's t with df > 0 degrees of freedom, by bisection on
+    its CDF (Simpson's rule on the density; accurate to about 1e-6 for p <= 0.999)."""
+    if not 0.5 < p < 1:
+        raise ValueError(f"p: expected a probability in (0.5, 1), got {p}")
+    if not df > 0:
+        raise ValueError(f"df: expected a number > 0, got {df}")
+    df = min(df, 1e6)  # beyond, t is the normal to 1e-6 (and lgamma's differences lose digits)
+    log_c = math.lgamma((df + 1) / 2) - math.lgamma(df / 2) - 0.5 * math.log(df * math.pi)
+
+    def cdf_above_half(t: float) -> float:  # P(0 < T < t), integrated in u = atan(t) to stay on [0, pi/2)
+        u = np.linspace(0.0, math.atan(t), 2001)
+        x = np.tan(u)
+        f = np.exp(log_c - (df + 1) / 2 * np.log1p(x * x / df)) * (1 + x * x)  # density times dt/du
+        h = u[1] - u[0]
+        return float(h / 3 * (f[0] + f[-1] + 4 * f[1:-1:2].sum() + 2 * f[2:-1:2].sum()))
+
+    lo, hi = 0.0, 1.0
+    while cdf_above_half(hi) < p - 0.5:
+        hi *= 2
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if cdf_above_half(mid) < p - 0.5 else (lo, mid)
+    return (lo + hi) / 2
+
+
+def paired_difference(a, b) -> tuple[float, tuple[float, float]]:
+    """Mean of a - b and its 95% interval (see the module docstring).
+
+    a, b: outcomes (S, E) or (S, E, T) of two policies on the same episodes, one row per training
+    seed (a 1-D array is one seed). With T tasks, the difference is averaged over them first.
+    """
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape:
+        raise ValueError(f"a, b: expected the same shape (seeds, episodes[, tasks]), got {a.shape} and {b.shape}")
+    if a.ndim == 1:
+        a, b = a[None], b[None]
+    if a.ndim not in (2, 3) or a.shape[0] < 1 or a.shape[1] < 2:
+        raise ValueError(f"a: expected shape (seeds >= 1, episodes >= 2[, tasks]), got {a.shape}")
+    if not (np.isfinite(a).all() and np.isfinite(b).all()):
+        raise ValueError("a, b: expected finite outcomes")
+    d, pairs = a - b, a.size
+    if d.ndim == 3:
+        d = d.mean(axis=2)  # (S, E): the difference averaged over tasks
+    S, E = d.shape
+    mean = float(d.mean())
+    parts = [(d.mean(axis=0).var(ddof=1) / E, E - 1)]  # episodes
+    if S > 1:
+        parts.append((d.mean(axis=1).var(ddof=1) / S, S - 1))  # training seeds
+    var = sum(v for v, _ in parts)
+    if var > 0:
+        df = var**2 / sum(v**2 / k for v, k in parts if v > 0)  # Welch-Satterthwaite
+        half = t_quantile(0.975, df) * math.sqrt(var)
+    else:  # every pair alike: no variance to scale, so the rule of three bounds the unseen discordant pairs
+        half = 3.0 / pairs
+    return mean, (max(-1.0, mean - half), min(1.0, mean + half))  # a difference of rates lies in [-1, 1]
+
+
+def verdict(ci: tuple[float, float], claim_sign: int = 1) -> str:
+    """"held" if the interval lies on the claimed side of zero, "not held" if on the other side,
+    "undecided" if it includes zero. claim_sign: +1 if the claim says a > b, -1 if a < b."""
+    lo, hi = sorted((ci[0] * claim_sign, ci[1] * claim_sign))
+    if lo > 0:
+        return "held"
+    if hi < 0:
+        return "not held"
+    return "undecided"
+
+
+# ---------------------------------------------------------------------------------------
+# Comparisons of the runs of a results.json
+# ---------------------------------------------------------------------------------------
+
+
+def outcomes(runs: list[dict], name: str, tasks: list[str]) -> tuple[list[int], np.ndarray]:
+    """The training seeds of the runs called `name` and their outcomes (S, E, T), seeds in order."""
+    chosen = sorted((r for r in runs if r["name"] == name), key=lambda r: r["seed"])
+    if not chosen:
+        raise ValueError(f"name: no run called {name!r}")
+    return [r["seed"] for r in chosen], np.array([[r["outcomes"][t] for t in tasks] for r in chosen]).transpose(0, 2, 1)
+
+
+def compare(runs: list[dict], a: str, b: str, tasks: list[str], only: list[str] | None = None) -> list[dict]:
+    """The paired differences of success (a - b) on each task and on their average, as records
+    {"a", "b", "task", "diff", "ci95", "seeds", "episodes_per_task"}; `only` keeps some of them."""
+    seeds_a, oa = outcomes(runs, a, tasks)
+    seeds_b, ob = outcomes(runs, b, tasks)
+    if seeds_a != seeds_b or oa.shape != ob.shape:
+        raise ValueError(f"runs: {a!r} and {b!r} were not evaluated on the same seeds and episodes")
+    out = []
+    for i, task in enumerate([*tasks, "average"]):
+        if only is not None and task not in only:
+            continue
+        diff, ci = paired_difference(oa, ob) if task == "average" else paired_difference(oa[..., i], ob[..., i])
+        out.append({"a": a, "b": b, "task": task, "diff": diff, "ci95": [ci[0], ci[1]], "seeds": len(seeds_a),
+                    "episodes_per_task": oa.shape[1]})
+    return out
+
+
+def best_against_worst(runs: list[dict], names: list[str], tasks: list[str]) -> list[dict]:
+    """On each task (and on the average), the best of `names` against the worst, by mean success."""
+    out = []
+    for task in [*tasks, "average"]:
+        score = {n: np.mean([r["avg_success"] if task == "average" else r["success"][task]
+                             for r in runs if r["name"] == n]) for n in names}
+        ranked = sorted(names, key=lambda n: -score[n])
+        out += compare(runs, ranked[0], ranked[-1], tasks, only=[task])
+    return out
+
+
+def plan_for_half_width(a, b, target: float = 0.02, max_seeds: int = 100,
+                        episode_factors=(1, 2, 4, 8)) -> tuple[int, int] | None:
+    """(training seeds, episodes per task) that would bring the 95% half-width of mean(a - b) to
+    `target`: the fewest seeds at the fewest episodes (the measured count times 1, 2, 4 or 8).
+
+    The variance components come from the two-way table d[s, e] (S >= 2 seeds) by the usual
+    mean squares: sigma_w^2 = the residual mean square, sigma_u^2 = (MS_seeds - sigma_w^2) / E,
+    sigma_v^2 = (MS_episodes - sigma_w^2) / S (each at least 0); at S' seeds and E' episodes the
+    estimator of this module then has the seed part (sigma_u^2 + sigma_w^2 / E') / S' and the
+    episode part (sigma_v^2 + sigma_w^2 / S') / E', combined as in `paired_difference`.
+    None if no plan up to max_seeds and 8 times the episodes reaches the target."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    d = a - b if a.ndim == 2 else (a - b).mean(axis=2)
+    S, E = d.shape
+    if S < 2:
+        raise ValueError(f"a: expected outcomes of at least 2 training seeds to size the seed term, got {S}")
+    row, col = d.mean(axis=1, keepdims=True), d.mean(axis=0, keepdims=True)
+    ms_w = ((d - row - col + d.mean()) ** 2).sum() / ((S - 1) * (E - 1))
+    var_u = max(0.0, (E * row.var(ddof=1) - ms_w) / E)
+    var_v = max(0.0, (S * col.var(ddof=1) - ms_w) / S)
+    for factor in episode_factors:
+        E2 = E * factor
+        for S2 in range(2, max_seeds + 1):
+            parts = [((var_u + ms_w / E2) / S2, S2 - 1), ((var_v + ms_w / S2) / E2, E2 - 1)]
+            var = sum(v for v, _ in parts)
+            if var == 0:
+                return S2, E2
+            df = var**2 / sum(v**2 / k for v, k in parts if v > 0)
+            if t_quantile(0.975, df) * math.sqrt(var) <= target:
+                return S2, E2
+    return None
