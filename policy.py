@@ -226,17 +226,25 @@ class MoHPolicy(nn.Module):
             return self.config.execution
         return "padded" if batch < PACKED_MIN_BATCH else "packed"
 
-    def hidden(self, kvs: list[tuple[Tensor, Tensor]], tokens: Tensor, execution: str) -> Tensor:
+    def padded_context(self, kvs: list[tuple[Tensor, Tensor]]) -> tuple[list[tuple[Tensor, Tensor]], Tensor]:
+        """For the padded path: each block's context keys/values repeated for the N copies
+        (B*N, heads, C, W/heads) and the key mask (B*N, 1, 1, C+H); they do not change across
+        Euler steps, so `predict` builds them once."""
+        B, N = kvs[0][0].shape[0], len(self.horizons)
+        ctx_mask = torch.ones(N, kvs[0][0].shape[2], dtype=torch.bool, device=self.mask.device)
+        key_mask = torch.cat([ctx_mask, self.mask], dim=1).repeat(B, 1)[:, None, None, :]
+        return [(k.repeat_interleave(N, dim=0), v.repeat_interleave(N, dim=0)) for k, v in kvs], key_mask
+
+    def hidden(self, kvs: list[tuple[Tensor, Tensor]], tokens: Tensor, execution: str,
+               padded: tuple | None = None) -> Tensor:
         """Run all horizon copies of `tokens` (B, H, W) -> final hidden states (B, N, H, W),
-        exactly 0 at invalid positions k >= h_n."""
+        exactly 0 at invalid positions k >= h_n. `padded`: `padded_context(kvs)`, if built."""
         B, H, W = tokens.shape
         N = len(self.horizons)
         if execution == "padded":
             a = tokens.unsqueeze(1).expand(B, N, H, W).reshape(B * N, H, W)
-            ctx_mask = torch.ones(N, kvs[0][0].shape[2], dtype=torch.bool, device=tokens.device)
-            key_mask = torch.cat([ctx_mask, self.mask], dim=1).repeat(B, 1)[:, None, None, :]
-            for block, (k, v) in zip(self.blocks, kvs):
-                kv = (k.repeat_interleave(N, dim=0), v.repeat_interleave(N, dim=0))
+            repeated, key_mask = padded or self.padded_context(kvs)
+            for block, kv in zip(self.blocks, repeated):
                 a = block.padded(a, kv, key_mask)
             z = self.ln_f(a).view(B, N, H, W)
             return torch.where(self.mask[None, :, :, None], z, torch.zeros_like(z))
@@ -249,10 +257,11 @@ class MoHPolicy(nn.Module):
             return z.view(B, N, H, W)
         raise ValueError(f"execution: expected 'padded' or 'packed', got {execution!r}")
 
-    def mix(self, kvs, tokens: Tensor, execution: str | None = None) -> tuple[Tensor, Tensor]:
+    def mix(self, kvs, tokens: Tensor, execution: str | None = None, padded: tuple | None = None
+            ) -> tuple[Tensor, Tensor]:
         """Per-horizon outputs (B, N, H, D), 0 where invalid, and gate weights alpha (B, N, H)."""
         execution = execution or self.execution_for(tokens.shape[0])
-        z = self.hidden(kvs, tokens, execution)
+        z = self.hidden(kvs, tokens, execution, padded)
         out = torch.where(self.mask[None, :, :, None], self.action_out(z), torch.zeros(()))  # Eq. (11)
         if self.config.fusion == "mean":
             alpha = uniform_alpha(self.horizons, tokens.shape[0], z.dtype).to(z.device)
@@ -335,9 +344,11 @@ class MoHPolicy(nn.Module):
                 raise ValueError(f"noise: expected shape {(B, H, D)}, got {tuple(noise.shape)}")
             dt = 1.0 / self.config.flow_steps
             last: dict[str, Tensor] = {"d": obs.new_zeros(B, H)}
+            execution = execution or self.execution_for(B)
+            padded = self.padded_context(kvs) if execution == "padded" else None  # once, not per Euler step
 
             def velocity(x: Tensor, tau: Tensor) -> Tensor:
-                per_v, alpha = self.mix(kvs, self.flow_tokens(x, tau), execution)
+                per_v, alpha = self.mix(kvs, self.flow_tokens(x, tau), execution, padded)
                 v = fuse(per_v, alpha)  # the fused velocity, Eq. (13)
                 last["d"] = last["d"] + dt * disagreement(per_v, v, alpha)
                 last.update(x=x, per_v=per_v, alpha=alpha)
