@@ -16,6 +16,8 @@ from policy import MoHPolicy, PolicyConfig
 
 
 STATS = ("obs_mean", "obs_std", "act_mean", "act_std")  # the normalization saved beside the weights
+# Run settings added to the key after checkpoints were written, at the value those were trained with.
+RUN_FIELDS_ADDED = {"representation": "positions", "per_index_norm": False}
 
 
 class CheckpointError(RuntimeError):
@@ -28,7 +30,7 @@ def load_checkpoint(path: Path, key: dict) -> tuple[MoHPolicy, dict] | None:
         return None
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
-        stored = json.loads(ckpt["key"])
+        stored = {**RUN_FIELDS_ADDED, **json.loads(ckpt["key"])}
         stored["policy"] = _with_new_fields(stored["policy"])
     except Exception as e:  # a truncated or foreign file
         raise CheckpointError(f"cannot read checkpoint {path} ({type(e).__name__}); delete it to retrain") from None

@@ -40,6 +40,29 @@ STUDY_CLAIMS = [
 NON_INFERIORITY = 0.02  # C4: "not below" is held when the interval's lower end is above -2 points
 
 
+def default_comparisons(runs: list[dict], tasks: list[str]) -> list[dict]:
+    """A default run's paired comparisons: every MoH set against every single horizon and the
+    dense set against the sparse one, the best single horizon against the worst on each task,
+    dynamic inference at each r against fixed execution (for the policies the run has)."""
+    fixed = list(dict.fromkeys(r["name"] for r in runs if r["execution"] == "fixed"))
+    singles = [n for n in fixed if len(next(r for r in runs if r["name"] == n)["horizons"]) == 1]
+    mixtures = [n for n in fixed if n not in singles]
+    out = [c for m in mixtures for s in singles for c in paired.compare(runs, m, s, tasks)]
+    if {"MoH{3..30}", "MoH{10,20,30}"} <= set(mixtures):
+        out += paired.compare(runs, "MoH{3..30}", "MoH{10,20,30}", tasks)
+    if len(singles) > 1:
+        out += paired.best_against_worst(runs, singles, tasks)
+    dynamic = list(dict.fromkeys(r["name"] for r in runs if r["execution"] == "dynamic"))
+    return out + [c for name in dynamic for c in paired.compare(runs, name, "MoH{3..30}", tasks)]
+
+
+def decidable(result: dict) -> bool:
+    """Whether the run has every policy C1-C4 compare (the default run's five, with dynamic inference)."""
+    names = {r["name"] for r in result["runs"]}
+    return {"H=10", "H=20", "H=30", "MoH{10,20,30}", "MoH{3..30}"} <= names and any(
+        r["execution"] == "dynamic" for r in result["runs"])
+
+
 def _best_single(runs: list[dict]) -> str:
     singles = {r["name"] for r in runs if len(r["horizons"]) == 1 and r["execution"] == "fixed"}
     return max(sorted(singles), key=lambda n: np.mean([r["avg_success"] for r in runs if r["name"] == n]))

@@ -2,8 +2,14 @@
 
 Reading order: with `train_toy.py`. Each sample is (observation, the next H actions); the actions
 are target positions, so a chunk that runs past its episode's end is filled with the episode's
-last action ("stay where the task ended"), and chunks are made relative to the agent's position
-at the chunk's start (see `rollout.NormalizedPolicy`, which undoes it).
+last action ("stay where the task ended"). Two action representations (`REPRESENTATIONS`):
+
+- "positions": every step's PD target relative to the agent's position at the chunk's start;
+- "increments": step 1 relative to the agent, each later step relative to the step before it
+  (per-step deltas, as LIBERO's delta-mode controller takes them); decoded by a cumulative sum.
+
+`rollout.NormalizedPolicy` undoes both. The z-score statistics are pooled over the chunk's steps
+(one mean and std per action dimension, pi0's normalization) or, with `per_index`, one per step.
 """
 
 from __future__ import annotations
@@ -14,24 +20,38 @@ import torch
 import toy_env
 
 
-def build_dataset(demos: list[toy_env.Episode], H: int) -> tuple[torch.Tensor, torch.Tensor]:
+REPRESENTATIONS = ("positions", "increments")
+
+
+def build_dataset(demos: list[toy_env.Episode], H: int, representation: str = "positions"
+                  ) -> tuple[torch.Tensor, torch.Tensor]:
     """Every (observation, next H actions) pair of every episode: obs (M, obs_dim), chunks (M, H, D).
 
     A chunk that runs past its episode's end is filled with the episode's last action: the
     actions are target positions, so repeating the last one means "stay where the task ended".
-    Chunks are relative to the agent's position when the chunk starts (see `rollout.py`).
     """
+    if representation not in REPRESENTATIONS:
+        raise ValueError(f"representation: expected one of {REPRESENTATIONS}, got {representation!r}")
     obs, chunks = [], []
     for ep in demos:
         T = len(ep.actions)
         idx = np.minimum(np.arange(T)[:, None] + np.arange(H)[None, :], T - 1)  # Eq. (1): a_t .. a_{t+H-1}
+        targets = ep.actions[idx] - ep.observations[:, None, toy_env.AGENT_XY]  # relative to the chunk's start
+        if representation == "increments":
+            targets = np.diff(targets, axis=1, prepend=np.zeros_like(targets[:, :1]))
         obs.append(ep.observations)
-        chunks.append(ep.actions[idx] - ep.observations[:, None, toy_env.AGENT_XY])
+        chunks.append(targets)
     return torch.from_numpy(np.concatenate(obs)), torch.from_numpy(np.concatenate(chunks))
 
 
-def data_stats(obs: torch.Tensor, chunks: torch.Tensor) -> dict[str, torch.Tensor]:
-    """z-score statistics (pi0's normalization); saved with every checkpoint."""
-    flat = chunks.reshape(-1, chunks.shape[-1])
+def decode(chunks: torch.Tensor, representation: str) -> torch.Tensor:
+    """Chunks (..., H, D) in `representation` -> targets relative to the chunk's start."""
+    return chunks.cumsum(dim=-2) if representation == "increments" else chunks
+
+
+def data_stats(obs: torch.Tensor, chunks: torch.Tensor, per_index: bool = False) -> dict[str, torch.Tensor]:
+    """z-score statistics (pi0's normalization), saved with every checkpoint: act_mean/act_std of
+    shape (D,) pooled over the chunk's steps, or (H, D) with `per_index`."""
+    flat = chunks if per_index else chunks.reshape(-1, chunks.shape[-1])
     return {"obs_mean": obs.mean(0), "obs_std": obs.std(0).clamp_min(1e-2),
             "act_mean": flat.mean(0), "act_std": flat.std(0).clamp_min(1e-2)}

@@ -195,10 +195,12 @@ def default_run_markdown(result: dict) -> str:
               else f"over {len(seeds)} training seeds and the episodes")
     phases = result["phase_seconds"]
     slowest = sorted((k for k in phases if k.startswith(("train ", "evaluate "))), key=lambda k: -phases[k])[:4]
-    return (f"### Success rates ({cfg['objective']}, fixed execution of {cfg['n_exec']} actions, "
-            f"{n} episodes per task, seeds {seeds})\n\n{success_table(fixed, tasks)}\n\n"
-            f"### Dynamic inference (MoH{{3..30}}, Algorithm 1 with n={cfg['dynamic_n']}, m={cfg['dynamic_m']})"
-            f"\n\n{success_table(dense, tasks)}\n\n"
+    dynamic = (f"### Dynamic inference (MoH{{3..30}}, Algorithm 1 with n={cfg['dynamic_n']}, m={cfg['dynamic_m']})"
+               f"\n\n{success_table(dense, tasks)}\n\n") if any(r["execution"] == "dynamic" for r in runs) else ""
+    return (f"### Success rates ({cfg['objective']}, {cfg['representation']}"
+            f"{', per-step normalization' if cfg['per_index_norm'] else ''}, fixed execution of {cfg['n_exec']} "
+            f"actions, {n} episodes per task from seed {cfg['eval_seed']}, training seeds {seeds})\n\n"
+            f"{success_table(fixed, tasks)}\n\n{dynamic}"
             f"### Paired differences of success (points, a − b, 95% interval {spread}; see paired.py)\n\n"
             f"{comparison_table(result['comparisons'], tasks)}\n\n"
             f"### Scripted experts (the same episode seeds)\n\n{expert_table(result['expert_success'], n)}\n\n"
@@ -215,14 +217,17 @@ def write_default_run(result: dict, dense_horizons: list[int], files: "ResultSet
     runs, tasks = result["runs"], result["tasks"]
     with phases("figures"):
         horizon_figure([r for r in runs if r["execution"] == "fixed"], tasks, files.path("fig_horizons.png"))
-        dynamic_figure([r for r in runs if r["execution"] == "dynamic" or r["horizons"] == dense_horizons],
-                       files.path("fig_dynamic.png"))
-        gate_figure(result["gate_weights"]["MoH{3..30}"], dense_horizons, files.path("fig_gate_weights.png"))
+        if any(r["execution"] == "dynamic" for r in runs):
+            dynamic_figure([r for r in runs if r["execution"] == "dynamic" or r["horizons"] == dense_horizons],
+                           files.path("fig_dynamic.png"))
+        if "MoH{3..30}" in result["gate_weights"]:
+            gate_figure(result["gate_weights"]["MoH{3..30}"], dense_horizons, files.path("fig_gate_weights.png"))
         tasks_figure(files.path("fig_tasks.png"))
     result.update(wall_seconds=time.perf_counter() - t_start, phase_seconds=phases.seconds)
     md = default_run_markdown(result)
     write_text(files.path("results.md"), md)
-    write_text(files.path("claims.md"), claims.claims_markdown(result))
+    if claims.decidable(result):
+        write_text(files.path("claims.md"), claims.claims_markdown(result))
     write_json(files.path("results.json"), result)
     return md
 

@@ -18,6 +18,7 @@ from torch import Tensor
 
 import toy_env
 from consensus import AdaptiveTemporalEnsemble, consensus_length
+from data import decode
 from policy import MoHPolicy, Prediction
 
 
@@ -31,17 +32,18 @@ class NormalizedPolicy:
     Disagreement is left in normalized action units (Algorithm 1 only uses its ratios).
     """
 
-    def __init__(self, policy: MoHPolicy, stats: dict[str, Tensor]):
-        self.policy, self.stats = policy.eval(), stats
+    def __init__(self, policy: MoHPolicy, stats: dict[str, Tensor], representation: str = "positions"):
+        self.policy, self.stats, self.representation = policy.eval(), stats, representation
         self.horizons = policy.horizons
 
     def __call__(self, obs: np.ndarray, noise: Tensor | None = None) -> Prediction:
-        s = self.stats
+        s, H = self.stats, self.horizons[-1]
         x = (torch.as_tensor(obs, dtype=torch.float32) - s["obs_mean"]) / s["obs_std"]
         pred = self.policy.predict(x, noise=noise if self.policy.config.objective == "flow" else None)
         origin = torch.as_tensor(obs[:, toy_env.AGENT_XY], dtype=torch.float32)  # (B, D)
-        fused = pred.fused * s["act_std"] + s["act_mean"] + origin[:, None]
-        per_h = pred.per_horizon * s["act_std"] + s["act_mean"] + origin[:, None, None]
+        mean, std = (s[k] if s[k].dim() == 1 else s[k][:H] for k in ("act_mean", "act_std"))  # pooled or per step
+        fused = decode(pred.fused * std + mean, self.representation) + origin[:, None]
+        per_h = decode(pred.per_horizon * std + mean, self.representation) + origin[:, None, None]
         return pred._replace(fused=fused, per_horizon=per_h)
 
 

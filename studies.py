@@ -324,7 +324,8 @@ def run(cfg, tasks: list[str], eval_seeds: list[int], by_task: dict, trainer: tr
 
     def policy(name: str, seed: int, objective: str | None = None) -> NormalizedPolicy:
         if (name, seed, objective) not in cache:
-            cache[name, seed, objective] = NormalizedPolicy(trainer.get(name, seed, objective)[0], trainer.stats)
+            cache[name, seed, objective] = NormalizedPolicy(trainer.get(name, seed, objective)[0], trainer.stats,
+                                                            cfg.representation)
         return cache[name, seed, objective]
 
     with report.ResultSet(cfg.out) as files:  # every file of the set replaced together at the end

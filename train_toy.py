@@ -25,14 +25,14 @@ from pathlib import Path
 
 import torch
 
+import claims
 import distributed
-import paired
 import report
 import studies
 import toy_env
 from checkpoints import CheckpointError
 from cli import check_at_least, parser_for
-from data import build_dataset, data_stats
+from data import REPRESENTATIONS, build_dataset, data_stats
 from moh import horizons_from_stride
 from rollout import NormalizedPolicy, evaluate, run_record
 from training import Log, Trainer, checkpoint_path
@@ -40,6 +40,17 @@ from training import Log, Trainer, checkpoint_path
 # ---------------------------------------------------------------------------------------
 # Configuration
 # ---------------------------------------------------------------------------------------
+
+
+# The policies of the default run: (name, horizons), the paper's Fig. 1 and Table 1 settings.
+POLICIES = [("H=10", (10,)), ("H=20", (20,)), ("H=30", (30,)),
+            ("MoH{10,20,30}", (10, 20, 30)), (studies.DENSE, horizons_from_stride(30, 3))]
+SINGLES = [n for n, hs in POLICIES if len(hs) == 1]
+
+# Every policy a run can train by name: the default run's and the studies' variants.
+SPECS = {**{n: {"horizons": hs} for n, hs in POLICIES}, "H=5": {"horizons": (5,)}, "H=40": {"horizons": (40,)},
+         **studies.STUDY_POLICIES}
+
 
 
 @dataclass
@@ -98,6 +109,13 @@ class Config:
     sums split differently), not on --jobs; 1 keeps a busy core from stalling the run."""
     jobs: int = 2
     """Processes that train, then evaluate, policies at a time (spawned workers)."""
+    representation: str = "positions"
+    """Chunk targets: "positions" (relative to the chunk's start) or "increments" (per step; data.py)."""
+    per_index_norm: bool = False
+    """z-score each chunk step with its own statistics instead of pooling over the steps."""
+    policies: list[str] = field(default_factory=lambda: [name for name, _ in POLICIES])
+    """The default run's policies, by name (also H=5, H=40 and the studies' variants); dynamic
+    inference, gate weights and the MoH comparisons run for the MoH sets among them."""
     study: list[str] = field(default_factory=list)
     """Run these analyses of the paper instead of the default tables ("all" for every one; see studies.py)."""
 
@@ -122,6 +140,11 @@ class Config:
         unknown = [s for s in self.study if s not in studies.STUDIES]
         if unknown:
             raise ValueError(f"--study: expected names from {list(studies.STUDIES)} or 'all', got {unknown}")
+        if self.representation not in REPRESENTATIONS:
+            raise ValueError(f"--representation: expected one of {REPRESENTATIONS}, got {self.representation!r}")
+        unknown = [n for n in self.policies if n not in SPECS]
+        if unknown or not self.policies or len(set(self.policies)) != len(self.policies):
+            raise ValueError(f"--policies: expected distinct names from {list(SPECS)}, got {self.policies}")
         if self.width % self.heads or self.width % 2:
             raise ValueError(f"--width: expected an even multiple of --heads={self.heads}, got {self.width}")
         shortest = min(SPECS[n]["horizons"][-1] for n in self.policy_names())
@@ -138,21 +161,12 @@ class Config:
     def policy_names(self) -> list[str]:
         """The policies this run trains and evaluates."""
         if not self.study:
-            return [name for name, _ in POLICIES]
+            return list(self.policies)
         return list(dict.fromkeys(n for s in self.study for n, _ in studies.NEEDS[s]))
 
 
 QUICK = dict(demos_per_task=3, episodes_per_task=3, width=16, depth=1, heads=2, train_steps=12,
              batch_size=16, warmup_steps=2, dynamic_r=[1.0, 1.4])
-
-# The policies of the default run: (name, horizons), the paper's Fig. 1 and Table 1 settings.
-POLICIES = [("H=10", (10,)), ("H=20", (20,)), ("H=30", (30,)),
-            ("MoH{10,20,30}", (10, 20, 30)), (studies.DENSE, horizons_from_stride(30, 3))]
-SINGLES, MIXTURES = [n for n, hs in POLICIES if len(hs) == 1], [n for n, hs in POLICIES if len(hs) > 1]
-
-# Every policy a run can train by name: the default run's and the studies' variants.
-SPECS = {**{n: {"horizons": hs} for n, hs in POLICIES}, **studies.STUDY_POLICIES}
-
 
 def parse_config(argv: list[str] | None = None) -> Config:
     """The CLI built from Config; unknown flags are errors; --quick sets QUICK unless overridden."""
@@ -176,7 +190,7 @@ def parse_config(argv: list[str] | None = None) -> Config:
 def evaluate_one(trainer: Trainer, name: str, seed: int, execution: str, r: float | None) -> tuple:
     """One (trained) policy, one execution setting, every task: (run record, gate weights, seconds)."""
     t0, cfg = time.perf_counter(), trainer.cfg
-    policy = NormalizedPolicy(trainer.get(name, seed)[0], trainer.stats)
+    policy = NormalizedPolicy(trainer.get(name, seed)[0], trainer.stats, cfg.representation)
     dyn = None if r is None else {"r": r, "n": cfg.dynamic_n, "m": cfg.dynamic_m}
     n_exec = cfg.n_exec if r is None else cfg.dynamic_n
     eval_seeds = list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task))
@@ -185,21 +199,6 @@ def evaluate_one(trainer: Trainer, name: str, seed: int, execution: str, r: floa
     alphas = {t: res.alpha_mean.round(5).tolist() for t, res in results.items()}
     record = run_record(label, cfg.objective, policy.horizons, execution, n_exec, r, seed, results)
     return record, alphas, time.perf_counter() - t0
-
-
-def comparisons(runs: list[dict], cfg: Config) -> list[dict]:
-    """The default run's paired comparisons (paired.py): every MoH set against every single
-    horizon and the dense set against the sparse one, the best single horizon against the worst
-    on each task, dynamic against fixed."""
-    tasks, out = list(toy_env.TASKS), []
-    for mixture in MIXTURES:
-        for single in SINGLES:
-            out += paired.compare(runs, mixture, single, tasks)
-    out += paired.compare(runs, studies.DENSE, "MoH{10,20,30}", tasks)
-    out += paired.best_against_worst(runs, SINGLES, tasks)
-    for r in cfg.dynamic_r:
-        out += paired.compare(runs, f"{studies.DENSE} dynamic r={r}", studies.DENSE, tasks)
-    return out
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -225,10 +224,10 @@ def main(argv: list[str] | None = None) -> dict:
         by_task = {task: toy_env.collect_demos(task, cfg.demos_per_task, seed=0) for task in tasks}
         # Chunks as long as the longest policy needs (a policy trains on their first H steps); the
         # statistics come from the default run's 30-step chunks, whatever policies are trained.
-        H_default = max(SPECS[n]["horizons"][-1] for n in SINGLES)
+        H_default = max(hs[-1] for _, hs in POLICIES)
         H_data = max(SPECS[n]["horizons"][-1] for n in [*cfg.policy_names(), *SINGLES])
-        obs, chunks = build_dataset([d for task in tasks for d in by_task[task]], H_data)
-        stats = data_stats(obs, chunks[:, :H_default])
+        obs, chunks = build_dataset([d for task in tasks for d in by_task[task]], H_data, cfg.representation)
+        stats = data_stats(obs, chunks if cfg.per_index_norm else chunks[:, :H_default], cfg.per_index_norm)
     log("data", samples=len(obs), chunk=H_data, fill="last-action", elapsed_s=phases.seconds["demonstrations"])
     obs_n, chunks_n = (obs - stats["obs_mean"]) / stats["obs_std"], (chunks - stats["act_mean"]) / stats["act_std"]
     trainer = Trainer(cfg, obs_n, chunks_n, stats, SPECS, world, log)
@@ -242,7 +241,7 @@ def main(argv: list[str] | None = None) -> dict:
     log("expert", **{f"success/{t}": v for t, v in expert.items()})
 
     # -- training (workers, or every rank together under torchrun), then evaluation on rank 0 --
-    names = [(name, seed) for seed in cfg.seeds for name, _ in POLICIES]
+    names = [(name, seed) for seed in cfg.seeds for name in cfg.policies]
     n_cached = sum(checkpoint_path(name, cfg, seed).exists() for name, seed in names)
     with phases("training"):
         trained = trainer.pretrain([(name, seed, None) for name, seed in names])
@@ -251,20 +250,21 @@ def main(argv: list[str] | None = None) -> dict:
         distributed.close(world)
         return {}
     settings = [(name, seed, "fixed", None) for name, seed in names]
-    settings += [(studies.DENSE, seed, "dynamic", r) for seed in cfg.seeds for r in cfg.dynamic_r]
+    settings += [(studies.DENSE, seed, "dynamic", r) for seed in cfg.seeds for r in cfg.dynamic_r
+                 if studies.DENSE in cfg.policies]
     runs, alphas = [], {}
     with phases("evaluation"):
         for (name, seed, execution, r), (record, alpha, el) in zip(settings, trainer.map(evaluate_one, settings)):
             runs.append(record)
             phases.seconds[f"evaluate {record['name']} seed {seed}"] = el
-            if execution == "fixed" and name in MIXTURES and seed == cfg.seeds[0]:
+            if execution == "fixed" and len(SPECS[name]["horizons"]) > 1 and seed == cfg.seeds[0]:
                 alphas[name] = alpha
             log("eval", run=record["name"], seed=seed, avg_success=record["avg_success"],
                 throughput=record["throughput"], eval_s=el)
 
     # -- report: one set of files, replaced together --
     result = {"config": dataclasses.asdict(cfg), "tasks": tasks, "expert_success": expert, "runs": runs,
-              "comparisons": comparisons(runs, cfg), "gate_weights": alphas, "checkpoints_reused": n_cached,
+              "comparisons": claims.default_comparisons(runs, tasks), "gate_weights": alphas, "checkpoints_reused": n_cached,
               "policies_trained": len(names) - n_cached}
     with report.ResultSet(cfg.out) as files:
         md = report.write_default_run(result, list(SPECS[studies.DENSE]["horizons"]), files, phases, t_start)

@@ -114,7 +114,7 @@ def train_policy(pcfg: PolicyConfig, obs: Tensor, chunks: Tensor, cfg, seed: int
 def train_key(pcfg: PolicyConfig, cfg, seed: int) -> dict:
     """Everything that determines a checkpoint's weights."""
     fields = ["demos_per_task", "train_steps", "batch_size", "lr", "min_lr", "warmup_steps",
-              "weight_decay", "grad_clip"]
+              "weight_decay", "grad_clip", "representation", "per_index_norm"]
     return {"policy": pcfg.to_dict(), "seed": seed, **{f: getattr(cfg, f) for f in fields}}
 
 

@@ -237,6 +237,8 @@ def test_an_unknown_study_is_a_one_line_error():
     (["--lr", "inf"], "--lr: expected a finite number > 0"),
     (["--lr", "nan"], "--lr: expected a finite number > 0"),
     (["--dynamic-r", "1.1", "inf"], "--dynamic-r: expected finite numbers > 0"),
+    (["--representation", "velocities"], "--representation: expected one of"),
+    (["--policies", "H=10", "H=7"], "--policies: expected distinct names"),
 ])
 def test_every_flag_is_checked_before_any_work_with_one_line(args, message, tmp_path, capsys):
     with pytest.raises(SystemExit) as stop:
@@ -297,3 +299,35 @@ def test_a_checkpoint_whose_key_matches_but_tensors_do_not_is_refused(tmp_path, 
     torch.save(ckpt, path)
     with pytest.raises(CheckpointError, match="cannot read checkpoint .*delete it to retrain"):
         load_checkpoint(path, key)
+
+
+def test_increments_decode_to_the_chunk_start_relative_positions():
+    demos = toy_env.collect_demos("push-park", 2)
+    _, positions = build_dataset(demos, 12, "positions")
+    _, increments = build_dataset(demos, 12, "increments")
+    torch.testing.assert_close(increments[:, 0], positions[:, 0])  # step 1 is relative to the agent
+    torch.testing.assert_close(increments[:, 1:], positions[:, 1:] - positions[:, :-1])
+    from data import decode
+    torch.testing.assert_close(decode(increments, "increments"), positions, atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="representation"):
+        build_dataset(demos, 12, "velocities")
+
+
+def test_per_index_statistics_normalize_each_chunk_step_on_its_own():
+    obs, chunks = build_dataset(toy_env.collect_demos("reach", 3), 8, "positions")
+    pooled, per_index = data_stats(obs, chunks), data_stats(obs, chunks, per_index=True)
+    assert pooled["act_mean"].shape == (2,) and per_index["act_mean"].shape == (8, 2)
+    normalized = (chunks - per_index["act_mean"]) / per_index["act_std"]
+    torch.testing.assert_close(normalized.mean(0), torch.zeros(8, 2), atol=1e-5, rtol=0)
+
+
+def test_a_checkpoint_written_before_the_representation_options_loads_as_positions(tmp_path):
+    cfg, pcfg, obs, chunks, stats = tiny_setup()
+    policy = training.train_policy(pcfg, obs, chunks, cfg, seed=0, name="x")
+    key = training.train_key(pcfg, cfg, 0)
+    old = {k: v for k, v in key.items() if k not in ("representation", "per_index_norm")}
+    save_checkpoint(tmp_path / "old.pt", old, policy, stats)
+    assert load_checkpoint(tmp_path / "old.pt", key) is not None
+    cfg.representation = "increments"
+    with pytest.raises(CheckpointError, match="representation"):
+        load_checkpoint(tmp_path / "old.pt", training.train_key(pcfg, cfg, 0))
