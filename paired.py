@@ -172,3 +172,22 @@ def plan_for_half_width(a, b, target: float = 0.02, max_seeds: int = 100,
             if t_quantile(0.975, df) * math.sqrt(var) <= target:
                 return S2, E2
     return None
+
+
+if __name__ == "__main__":
+    import json
+    import sys
+    from pathlib import Path
+
+    if len(sys.argv) != 5 or not (Path(sys.argv[1]).is_file() and Path(sys.argv[3]).is_file()):
+        raise SystemExit("usage: python paired.py RESULTS_A NAME_A RESULTS_B NAME_B  (two results.json files, "
+                         "possibly the same, evaluated on the same episodes; prints NAME_A - NAME_B per task)")
+    (res_a, name_a), (res_b, name_b) = [(json.loads(Path(f).read_text()), n) for f, n in (sys.argv[1:3], sys.argv[3:5])]
+    tasks = res_a["tasks"]
+    if res_b["tasks"] != tasks or res_a["config"]["eval_seed"] != res_b["config"]["eval_seed"]:
+        raise SystemExit("error: the two files were not evaluated on the same tasks and episode seeds")
+    runs = [{**r, "name": "a"} for r in res_a["runs"] if r["name"] == name_a and r["execution"] == "fixed"]
+    runs += [{**r, "name": "b"} for r in res_b["runs"] if r["name"] == name_b and r["execution"] == "fixed"]
+    print(f"| {name_a} ({sys.argv[1]}) − {name_b} ({sys.argv[3]}) | diff (points) | 95% interval |\n| --- | --- | --- |")
+    for c in compare(runs, "a", "b", tasks):
+        print(f"| {c['task']} | {100 * c['diff']:+.1f} | [{100 * c['ci95'][0]:+.1f}, {100 * c['ci95'][1]:+.1f}] |")

@@ -308,6 +308,40 @@ def tasks_figure(path, seed: int = 100_000) -> None:
     save_figure(fig, path)
 
 
+def rollout_gif(films: dict[str, tuple[list[np.ndarray], bool]], title: str, path, fps: int = 5) -> None:
+    """One episode per task side by side as an animated GIF (matplotlib's Pillow writer); a
+    finished episode holds its last frame."""
+    from matplotlib import animation
+
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(films), figsize=(2.2 * len(films), 2.5))
+    shown = []
+    for ax, (task, (frames, success)) in zip(np.atleast_1d(axes), films.items()):
+        shown.append(ax.imshow(frames[0]))
+        ax.set_title(f"{task}: {'success' if success else 'failure'}", fontsize=8)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.suptitle(title, fontsize=8)
+    n = max(len(frames) for frames, _ in films.values())
+
+    def draw(i):
+        for image, (frames, _) in zip(shown, films.values()):
+            image.set_data(frames[min(i, len(frames) - 1)])
+        return shown
+
+    movie = animation.FuncAnimation(fig, draw, frames=n, blit=False)
+
+    def save(tmp: str) -> None:  # Pillow picks the format from the name, so write NAME.tmp.gif first
+        try:
+            movie.save(tmp + ".gif", writer=animation.PillowWriter(fps=fps), dpi=60)
+            os.replace(tmp + ".gif", tmp)
+        finally:
+            Path(tmp + ".gif").unlink(missing_ok=True)
+
+    atomic_write(path, save)
+    plt.close(fig)
+
+
 def dynamic_figure(runs: list[dict], path) -> None:
     """Average success against throughput: dynamic inference at each r, and fixed prefixes."""
     plt = pyplot()

@@ -112,6 +112,27 @@ def evaluate(policy: NormalizedPolicy, task: str, seeds: list[int], n_exec: int 
     return out
 
 
+def record_episode(policy: NormalizedPolicy, task: str, seed: int, n_exec: int = 5, noise_seed: int = 0,
+                   every: int = 2) -> tuple[list[np.ndarray], bool]:
+    """Rendered frames (H, W, 3) of one episode with fixed execution of n_exec actions, one every
+    `every` control steps and the last, and its success."""
+    env = toy_env.make(task, render_mode="rgb_array")
+    obs, _ = env.reset(seed=int(seed))
+    gen = torch.Generator().manual_seed(noise_seed)
+    frames, done, info = [env.render()], False, {"is_success": False}
+    while not done:
+        noise = torch.randn(1, policy.horizons[-1], toy_env.ACT_DIM, generator=gen)
+        chunk = policy(obs[None], noise).fused[0].numpy()
+        for action in chunk[:n_exec]:
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+            if done or env.steps % every == 0:
+                frames.append(env.render())
+            if done:
+                break
+    return frames, bool(info["is_success"])
+
+
 def run_record(name: str, objective: str, horizons, execution: str, n_exec: int, r: float | None,
                seed: int, results: dict[str, Rollouts]) -> dict:
     """One entry of results.json's "runs": the outcome of one policy on every task."""

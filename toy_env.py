@@ -19,6 +19,7 @@ block through them. Units are centimetres on a 100 x 100 table.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -218,7 +219,7 @@ class ToyEnv(gym.Env):
         if self.space is None:
             raise gym.error.ResetNeeded("render() called before reset(): there is no scene to draw yet")
         px = 200
-        yy, xx = np.mgrid[0:px, 0:px]
+        yy, xx = _grid(px)
         img = np.full((px, px, 3), 245, np.uint8)
         s = self.state()
 
@@ -236,6 +237,11 @@ class ToyEnv(gym.Env):
             disc(s["block"], BLOCK_HALF, (220, 140, 60), square=True)
         disc(s["agent"], AGENT_R, (60, 90, 200))
         return img
+
+
+@functools.lru_cache(maxsize=2)
+def _grid(px: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.mgrid[0:px, 0:px]
 
 
 def make(task: str, render_mode: str | None = None) -> ToyEnv:

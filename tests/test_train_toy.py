@@ -69,7 +69,8 @@ def test_quick_run_writes_results_matching_the_schema(quick_run):
     assert {"demonstrations", "training", "evaluation", "figures"} <= set(res["phase_seconds"])
     claims = (out / "claims.md").read_text()
     assert all(f"| {c} |" in claims for c in ("C1a", "C1b", "C2", "C3", "C4", "C5", "C6", "C7", "C8"))
-    for name in ("results.md", "fig_horizons.png", "fig_dynamic.png", "fig_gate_weights.png", "fig_tasks.png"):
+    for name in ("results.md", "fig_horizons.png", "fig_dynamic.png", "fig_gate_weights.png", "fig_tasks.png",
+                 "rollouts.gif"):
         assert (out / name).stat().st_size > 0, name
     assert len(list((out / "checkpoints").glob("*.pt"))) == 5
     assert not list(out.rglob("*.tmp")), "no temporary file may be left behind"
