@@ -216,7 +216,7 @@ def tasks_figure(path, seed: int = 100_000) -> None:
     save_figure(fig, path)
 
 
-def rollout_gif(films: dict[str, tuple[list[np.ndarray], bool]], title: str, path, fps: int = 5) -> None:
+def rollout_gif(films: dict[str, tuple[list[np.ndarray], bool]], title: str, path, fps: int = 4) -> None:
     """One episode per task side by side as an animated GIF (matplotlib's Pillow writer); a
     finished episode holds its last frame."""
     from matplotlib import animation

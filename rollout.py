@@ -113,7 +113,7 @@ def evaluate(policy: NormalizedPolicy, task: str, seeds: list[int], n_exec: int 
 
 
 def record_episode(policy: NormalizedPolicy, task: str, seed: int, n_exec: int = 5, noise_seed: int = 0,
-                   every: int = 2) -> tuple[list[np.ndarray], bool]:
+                   every: int = 3) -> tuple[list[np.ndarray], bool]:
     """Rendered frames (H, W, 3) of one episode with fixed execution of n_exec actions, one every
     `every` control steps and the last, and its success."""
     env = toy_env.make(task, render_mode="rgb_array")

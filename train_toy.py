@@ -263,15 +263,18 @@ def main(argv: list[str] | None = None) -> dict:
                 throughput=record["throughput"], eval_s=el)
 
     film_of = next(n for n in [studies.DENSE, *cfg.policies] if n in cfg.policies)  # the rollout GIF's policy
-    film_policy = NormalizedPolicy(trainer.get(film_of, cfg.seeds[0])[0], stats, cfg.representation)
-    films = {t: record_episode(film_policy, t, cfg.eval_seed, cfg.n_exec, cfg.seeds[0]) for t in tasks}
+    with phases("film"):
+        film_policy = NormalizedPolicy(trainer.get(film_of, cfg.seeds[0])[0], stats, cfg.representation)
+        films = {t: record_episode(film_policy, t, cfg.eval_seed, cfg.n_exec, cfg.seeds[0]) for t in tasks}
 
     # -- report: one set of files, replaced together --
     result = {"config": dataclasses.asdict(cfg), "tasks": tasks, "expert_success": expert, "runs": runs,
               "comparisons": claims.default_comparisons(runs, tasks), "gate_weights": alphas, "checkpoints_reused": n_cached,
               "policies_trained": len(names) - n_cached}
     with report.ResultSet(cfg.out) as files:
-        report.rollout_gif(films, f"{film_of}, seed {cfg.seeds[0]}, episode {cfg.eval_seed}", files.path("rollouts.gif"))
+        with phases("film"):
+            report.rollout_gif(films, f"{film_of}, seed {cfg.seeds[0]}, episode {cfg.eval_seed}",
+                               files.path("rollouts.gif"))
         md = report.write_default_run(result, list(SPECS[studies.DENSE]["horizons"]), files, phases, t_start)
     print("\n" + md, flush=True)
     log("done", out=cfg.out, wall_s=time.perf_counter() - t_start)
