@@ -112,6 +112,17 @@ class Prediction(NamedTuple):
 # ---------------------------------------------------------------------------------------
 
 
+def _runs(horizons: tuple[int, ...]) -> list[tuple[int, int]]:
+    """(h, count) for each run of equal consecutive horizons: (10, 10, 20) -> [(10, 2), (20, 1)]."""
+    runs: list[tuple[int, int]] = []
+    for h in horizons:
+        if runs and runs[-1][0] == h:
+            runs[-1] = (h, runs[-1][1] + 1)
+        else:
+            runs.append((h, 1))
+    return runs
+
+
 class Block(nn.Module):
     """Pre-LN transformer block; context and action tokens share its weights."""
 
@@ -147,14 +158,23 @@ class Block(nn.Module):
         return self._finish(a, F.scaled_dot_product_attention(q, k, v, attn_mask=key_mask))
 
     def packed(self, a: Tensor, kv: tuple[Tensor, Tensor], horizons: tuple[int, ...]) -> Tensor:
-        """a (B, sum(h), W): copy n's h_n tokens follow copy n-1's; attention per copy."""
+        """a (B, sum(h), W): copy n's h_n tokens follow copy n-1's; attention per copy, with the
+        g copies of a repeated horizon (the identical-horizon ablation) in one call."""
         q, k, v = self._qkv(a)
+        B, heads, _, d = q.shape
         ys, start = [], 0
-        for h in horizons:
-            s = slice(start, start + h)
-            ks, vs = torch.cat([kv[0], k[:, :, s]], dim=2), torch.cat([kv[1], v[:, :, s]], dim=2)
-            ys.append(F.scaled_dot_product_attention(q[:, :, s], ks, vs))
-            start += h
+        for h, g in _runs(horizons):
+            s = slice(start, start + g * h)
+            start += g * h
+            if g == 1:
+                ks, vs = torch.cat([kv[0], k[:, :, s]], dim=2), torch.cat([kv[1], v[:, :, s]], dim=2)
+                ys.append(F.scaled_dot_product_attention(q[:, :, s], ks, vs))
+                continue
+            qs, ks, vs = (t[:, :, s].reshape(B, heads, g, h, d).transpose(1, 2).reshape(B * g, heads, h, d)
+                          for t in (q, k, v))
+            ctx = [c.repeat_interleave(g, dim=0) for c in kv]
+            y = F.scaled_dot_product_attention(qs, torch.cat([ctx[0], ks], dim=2), torch.cat([ctx[1], vs], dim=2))
+            ys.append(y.reshape(B, g, heads, h, d).transpose(1, 2).reshape(B, heads, g * h, d))
         return self._finish(a, torch.cat(ys, dim=2))
 
 

@@ -275,11 +275,17 @@ def test_a_result_set_is_replaced_whole_or_not_at_all(tmp_path, monkeypatch):
         os.kill(os.getpid(), signal.SIGINT)
         real_replace(src, dst)
 
-    with pytest.raises(KeyboardInterrupt):
-        with report.ResultSet(tmp_path) as files:
-            report.write_text(files.path("results.md"), "new")
-            report.write_text(files.path("results.json"), "new")
-            monkeypatch.setattr(os, "replace", interrupted_replace)
+    # Python's own Ctrl-C handler, whatever this process inherited (a background job ignores SIGINT)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with report.ResultSet(tmp_path) as files:
+                report.write_text(files.path("results.md"), "new")
+                report.write_text(files.path("results.json"), "new")
+                monkeypatch.setattr(os, "replace", interrupted_replace)
+    finally:
+        monkeypatch.undo()
+        signal.signal(signal.SIGINT, previous)
     assert {p.name: p.read_text() for p in tmp_path.iterdir()} == {"results.md": "new", "results.json": "new"}
 
 
