@@ -30,7 +30,7 @@ DEFAULT_CLAIMS = [
     ("C4", "dynamic inference (largest r) is not below fixed execution", "dynamic", "MoH{3..30}", "average", 0,
      "2.5× throughput, still above the baseline"),
 ]
-STUDY_CLAIMS = [
+STUDY_CLAIMS = [  # C5 is read as "every ablation row below the full MoH" (the order's strongest part)
     ("C5", "ablation order: full MoH > no L_bal > average fusion > reweighting > identical ≈ baseline",
      "ablations", "99.0 > 98.5 > 98.4 > 98.1 > 97.9 ≈ 97.7"),
     ("C6", "ATE hurts the longest task", "ate", "Long: 95.4 → 90.6"),
@@ -106,7 +106,44 @@ def evidence_needed(result: dict, row: dict, half_width: float = 0.02) -> str:
     return f"{seeds} seeds" + ("" if episodes == a.shape[1] else f" × {episodes} episodes")
 
 
-def claims_markdown(result: dict) -> str:
+def _find(comparisons: list[dict], a: str, b: str, task: str) -> dict:
+    return next(c for c in comparisons if c["a"] == a and c["b"] == b and c["task"] == task)
+
+
+def _combined(verdicts: list[str]) -> str:
+    """A claim made of several comparisons holds only if each part holds."""
+    return "not held" if "not held" in verdicts else "held" if all(v == "held" for v in verdicts) else "undecided"
+
+
+def study_claims(studies: dict) -> dict[str, dict]:
+    """C5, C6 and C8 decided on a `--study` results.json's comparisons, C7 on its l1 errors (a
+    t-interval over training seeds of the per-seed H=30 - H=10 error on held-out demonstrations,
+    averaged over the tasks); each only where its study ran. id -> {"ours", "verdict"}."""
+    rows, pts = {}, lambda c: f"{100 * c['diff']:+.1f} [{100 * c['ci95'][0]:+.1f}, {100 * c['ci95'][1]:+.1f}]"
+    if "ablations" in studies:
+        comps = studies["ablations"]["comparisons"]
+        full = comps[0]["b"]  # every row is compared with the full MoH
+        parts = [_find(comps, a, full, "average") for a in dict.fromkeys(c["a"] for c in comps)]
+        rows["C5"] = {"ours": "; ".join(f"{c['a']} − full: {pts(c)}" for c in parts),
+                      "verdict": _combined([paired.verdict(c["ci95"], -1) for c in parts])}
+    if "ate" in studies:
+        c = _find(studies["ate"]["comparisons"], "baseline H=30 + ATE", "baseline H=30", "push-park")
+        rows["C6"] = {"ours": f"H=30 + ATE − H=30 on push-park: {pts(c)}", "verdict": paired.verdict(c["ci95"], -1)}
+    if "l1-error" in studies:
+        err = {(r["name"], r["split"]): np.mean(list(r["l1_cm"].values()), axis=0) for r in studies["l1-error"]["rows"]}
+        d = err["H=30", "held-out"] - err["H=10", "held-out"]  # cm, one per training seed
+        half = paired.t_quantile(0.975, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d)) if len(d) > 1 else np.inf
+        ci = (d.mean() - half, d.mean() + half)
+        rows["C7"] = {"ours": f"l1 error of the first 5 actions, H=30 − H=10, held-out: {d.mean():+.2f} cm "
+                              f"[{ci[0]:+.2f}, {ci[1]:+.2f}]", "verdict": paired.verdict(ci, +1)}
+    if "regression" in studies:
+        parts = [c for c in studies["regression"]["comparisons"] if c["task"] == "average"]
+        rows["C8"] = {"ours": "; ".join(f"{c['a']} − {c['b']}: {pts(c)}" for c in parts),
+                      "verdict": _combined([paired.verdict(c["ci95"], +1) for c in parts])}
+    return rows
+
+
+def claims_markdown(result: dict, studies: dict | None = None) -> str:
     """The Claims table: the paper's claim, its number, ours with the 95% interval, the verdict,
     and the evidence (seeds, episodes) that an interval of +-2 points would take."""
     seeds = result["config"]["seeds"]
@@ -117,8 +154,11 @@ def claims_markdown(result: dict) -> str:
                 f"[{100 * row['ci95'][0]:+.1f}, {100 * row['ci95'][1]:+.1f}]")
         lines.append(f"| {row['id']} | {row['claim']} | {row['paper']} | {ours} | **{row['verdict']}** | "
                      f"{evidence_needed(result, row)} |")
+    decided = study_claims(studies or {})
     for cid, claim, study, paper in STUDY_CLAIMS:
-        lines.append(f"| {cid} | {claim} | {paper} | not decided by this run: `--study {study}` | — | — |")
+        row = decided.get(cid)
+        lines.append(f"| {cid} | {claim} | {paper} | {row['ours']} | **{row['verdict']}** | — |" if row else
+                     f"| {cid} | {claim} | {paper} | not decided by this run: `--study {study}` | — | — |")
     spread = "episodes only (one training seed)" if len(seeds) == 1 else f"{len(seeds)} training seeds and the episodes"
     return ("\n".join(lines) + f"\n\nTraining seeds {seeds}, {result['config']['episodes_per_task']} episodes per "
             f"task; intervals over {spread} (`paired.py`).\n")
@@ -129,6 +169,8 @@ if __name__ == "__main__":
     import sys
     from pathlib import Path
 
-    if len(sys.argv) != 2 or not Path(sys.argv[1]).is_file():
-        raise SystemExit("usage: python claims.py RESULTS_JSON  (a default run's results.json; prints the Claims table)")
-    print(claims_markdown(json.loads(Path(sys.argv[1]).read_text())), end="")
+    if len(sys.argv) not in (2, 3) or not all(Path(f).is_file() for f in sys.argv[1:]):
+        raise SystemExit("usage: python claims.py RESULTS_JSON [STUDIES_JSON]  (a default run's results.json and, "
+                         "for C5-C8, a --study run's on the same episodes; prints the Claims table)")
+    studies = json.loads(Path(sys.argv[2]).read_text())["studies"] if len(sys.argv) == 3 else None
+    print(claims_markdown(json.loads(Path(sys.argv[1]).read_text()), studies), end="")

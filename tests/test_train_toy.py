@@ -220,6 +220,9 @@ def test_every_study_runs_in_quick_mode_and_writes_its_table(tmp_path):
     assert len(gate) == 2 * len(toy_env.TASKS) and all(sum(r["weights_pct"]) == pytest.approx(100) for r in gate)
     for fig in ("dynamic", "thresholds", "gate_weights"):
         assert (tmp_path / f"fig_study_{fig}.png").exists(), fig
+    decided = tt.claims.study_claims(res["studies"])  # C5-C8 read off the studies' own results
+    assert set(decided) == {"C5", "C6", "C7", "C8"}
+    assert all(row["verdict"] in ("held", "not held", "undecided") for row in decided.values())
 
 
 def test_an_unknown_study_is_a_one_line_error():
@@ -338,3 +341,24 @@ def test_a_checkpoint_written_before_the_representation_options_loads_as_positio
     cfg.representation = "increments"
     with pytest.raises(CheckpointError, match="representation"):
         load_checkpoint(tmp_path / "old.pt", training.train_key(pcfg, cfg, 0))
+
+
+def test_study_claims_read_each_interval_against_the_claimed_sign():
+    def comp(a, b, task, lo, hi):
+        return {"a": a, "b": b, "task": task, "diff": (lo + hi) / 2, "ci95": [lo, hi]}
+
+    full = "+MoH (full)"
+    studies = {
+        "ablations": {"comparisons": [comp("baseline H=30", full, "average", -0.08, -0.02),
+                                      comp("+MoH without L_bal", full, "average", -0.03, 0.01)]},
+        "ate": {"comparisons": [comp("baseline H=30 + ATE", "baseline H=30", "push-park", -0.2, -0.1)]},
+        "l1-error": {"rows": [{"name": "H=10", "split": "held-out", "l1_cm": {"a": [2.0, 2.1, 2.2]}},
+                              {"name": "H=30", "split": "held-out", "l1_cm": {"a": [3.0, 3.2, 3.1]}}]},
+        "regression": {"comparisons": [comp("pi_reg MoH{3..30}", "pi_reg H=10", "average", 0.01, 0.05),
+                                       comp("pi_reg MoH{3..30}", "pi_reg H=30", "average", -0.06, -0.01)]},
+    }
+    rows = tt.claims.study_claims(studies)
+    assert rows["C5"]["verdict"] == "undecided"  # one row below full, one undecided
+    assert rows["C6"]["verdict"] == "held" and rows["C7"]["verdict"] == "held"
+    assert rows["C8"]["verdict"] == "not held"  # below H=30: a part of the claim fails
+    assert "+1.00 cm" in rows["C7"]["ours"]
