@@ -55,3 +55,14 @@ def data_stats(obs: torch.Tensor, chunks: torch.Tensor, per_index: bool = False)
     flat = chunks if per_index else chunks.reshape(-1, chunks.shape[-1])
     return {"obs_mean": obs.mean(0), "obs_std": obs.std(0).clamp_min(1e-2),
             "act_mean": flat.mean(0), "act_std": flat.std(0).clamp_min(1e-2)}
+
+
+def normalized_dataset(demos: list[toy_env.Episode], H: int, H_stats: int, representation: str = "positions",
+                       per_index: bool = False) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+    """The chunks of `demos` (length H) z-scored: obs (M, obs_dim), chunks (M, H, D) and the
+    statistics, pooled over the first H_stats steps (so that policies of every length share them)
+    or, with per_index, one per step over all H."""
+    obs, chunks = build_dataset(demos, H, representation)
+    stats = data_stats(obs, chunks if per_index else chunks[:, :H_stats], per_index)
+    return (obs - stats["obs_mean"]) / stats["obs_std"], (chunks - stats["act_mean"]) / stats["act_std"], stats
+

@@ -32,7 +32,7 @@ import studies
 import toy_env
 from checkpoints import CheckpointError
 from cli import check_at_least, parser_for
-from data import REPRESENTATIONS, build_dataset, data_stats
+from data import REPRESENTATIONS, normalized_dataset
 from moh import horizons_from_stride
 from rollout import NormalizedPolicy, evaluate, record_episode, run_record
 from training import Log, Trainer, checkpoint_path
@@ -168,6 +168,7 @@ class Config:
 QUICK = dict(demos_per_task=3, episodes_per_task=3, width=16, depth=1, heads=2, train_steps=12,
              batch_size=16, warmup_steps=2, dynamic_r=[1.0, 1.4])
 
+
 def parse_config(argv: list[str] | None = None) -> Config:
     """The CLI built from Config; unknown flags are errors; --quick sets QUICK unless overridden."""
     given = vars(parser_for(Config, __doc__.split("\n")[0]).parse_args(argv))
@@ -224,18 +225,17 @@ def main(argv: list[str] | None = None) -> dict:
         by_task = {task: toy_env.collect_demos(task, cfg.demos_per_task, seed=0) for task in tasks}
         # Chunks as long as the longest policy needs (a policy trains on their first H steps); the
         # statistics come from the default run's 30-step chunks, whatever policies are trained.
-        H_default = max(hs[-1] for _, hs in POLICIES)
         H_data = max(SPECS[n]["horizons"][-1] for n in [*cfg.policy_names(), *SINGLES])
-        obs, chunks = build_dataset([d for task in tasks for d in by_task[task]], H_data, cfg.representation)
-        stats = data_stats(obs, chunks if cfg.per_index_norm else chunks[:, :H_default], cfg.per_index_norm)
-    log("data", samples=len(obs), chunk=H_data, fill="last-action", elapsed_s=phases.seconds["demonstrations"])
-    obs_n, chunks_n = (obs - stats["obs_mean"]) / stats["obs_std"], (chunks - stats["act_mean"]) / stats["act_std"]
+        obs_n, chunks_n, stats = normalized_dataset([d for task in tasks for d in by_task[task]], H_data,
+                                                    max(hs[-1] for _, hs in POLICIES), cfg.representation,
+                                                    cfg.per_index_norm)
+    log("data", samples=len(obs_n), chunk=H_data, fill="last-action", elapsed_s=phases.seconds["demonstrations"])
     trainer = Trainer(cfg, obs_n, chunks_n, stats, SPECS, world, log)
     if cfg.study:
         if world.size > 1:
             raise SystemExit("error: --study runs in one process, not under torchrun")
-        eval_seeds = list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task))
-        return studies.run(cfg, tasks, eval_seeds, by_task, trainer, t_start)
+        return studies.run(cfg, tasks, list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task)), by_task,
+                           trainer, t_start)
     with phases("expert"):
         expert = {t: toy_env.expert_success_rate(t, cfg.episodes_per_task, cfg.eval_seed) for t in tasks}
     log("expert", **{f"success/{t}": v for t, v in expert.items()})
@@ -269,8 +269,8 @@ def main(argv: list[str] | None = None) -> dict:
 
     # -- report: one set of files, replaced together --
     result = {"config": dataclasses.asdict(cfg), "tasks": tasks, "expert_success": expert, "runs": runs,
-              "comparisons": claims.default_comparisons(runs, tasks), "gate_weights": alphas, "checkpoints_reused": n_cached,
-              "policies_trained": len(names) - n_cached}
+              "comparisons": claims.default_comparisons(runs, tasks), "gate_weights": alphas,
+              "checkpoints_reused": n_cached, "policies_trained": len(names) - n_cached}
     with report.ResultSet(cfg.out) as files:
         with phases("film"):
             report.rollout_gif(films, f"{film_of}, seed {cfg.seeds[0]}, episode {cfg.eval_seed}",
