@@ -17,6 +17,7 @@ Shapes: B batch, N horizons, H maximum horizon, D action dim, C context tokens, 
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import asdict, dataclass
 from typing import NamedTuple
 
@@ -114,13 +115,7 @@ class Prediction(NamedTuple):
 
 def _runs(horizons: tuple[int, ...]) -> list[tuple[int, int]]:
     """(h, count) for each run of equal consecutive horizons: (10, 10, 20) -> [(10, 2), (20, 1)]."""
-    runs: list[tuple[int, int]] = []
-    for h in horizons:
-        if runs and runs[-1][0] == h:
-            runs[-1] = (h, runs[-1][1] + 1)
-        else:
-            runs.append((h, 1))
-    return runs
+    return [(h, len(list(group))) for h, group in itertools.groupby(horizons)]
 
 
 class Block(nn.Module):

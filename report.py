@@ -119,17 +119,17 @@ def default_run_markdown(result: dict) -> str:
             + "; slowest jobs: " + ", ".join(f"{k} {phases[k]:.0f} s" for k in slowest) + "\n")
 
 
-def write_default_run(result: dict, dense_horizons: list[int], files: "ResultSet", phases: "Phases",
-                      t_start: float) -> str:
+def write_default_run(result: dict, files: "ResultSet", phases: "Phases", t_start: float) -> str:
     """The default run's figures, results.md and results.json into `files`; returns results.md."""
-    runs, tasks = result["runs"], result["tasks"]
+    runs, tasks, dense = result["runs"], result["tasks"], "MoH{3..30}"
     with phases("figures"):
         horizon_figure([r for r in runs if r["execution"] == "fixed"], tasks, files.path("fig_horizons.png"))
         if any(r["execution"] == "dynamic" for r in runs):
-            dynamic_figure([r for r in runs if r["execution"] == "dynamic" or r["horizons"] == dense_horizons],
+            dynamic_figure([r for r in runs if r["execution"] == "dynamic" or r["name"] == dense],
                            files.path("fig_dynamic.png"))
-        if "MoH{3..30}" in result["gate_weights"]:
-            gate_figure(result["gate_weights"]["MoH{3..30}"], dense_horizons, files.path("fig_gate_weights.png"))
+        if dense in result["gate_weights"]:
+            horizons = next(r["horizons"] for r in runs if r["name"] == dense)
+            gate_figure(result["gate_weights"][dense], horizons, files.path("fig_gate_weights.png"))
         tasks_figure(files.path("fig_tasks.png"))
     result.update(wall_seconds=time.perf_counter() - t_start, phase_seconds=phases.seconds)
     md = default_run_markdown(result)

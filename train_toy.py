@@ -275,7 +275,7 @@ def main(argv: list[str] | None = None) -> dict:
         with phases("film"):
             report.rollout_gif(films, f"{film_of}, seed {cfg.seeds[0]}, episode {cfg.eval_seed}",
                                files.path("rollouts.gif"))
-        md = report.write_default_run(result, list(SPECS[studies.DENSE]["horizons"]), files, phases, t_start)
+        md = report.write_default_run(result, files, phases, t_start)
     print("\n" + md, flush=True)
     log("done", out=cfg.out, wall_s=time.perf_counter() - t_start)
     distributed.close(world)
