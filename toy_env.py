@@ -6,8 +6,12 @@ suites, from short to long; `TASKS` mirrors that structure on a table seen from 
 
 - "reach":     reach a small target and stop on it (tight tolerance): short, precision;
 - "push":      push a block into a goal region: closed-loop contact control;
-- "detour":    reach a goal behind an obstacle that the expert passes left or right at random:
-               multimodal demonstrations, where re-deciding every few steps can dither;
+- "detour":    reach a goal behind an obstacle that the expert passes left or right at random,
+               and stop on it: multimodal demonstrations, where re-deciding every few steps can
+               dither, with a precise ending;
+- "fork":      drive up a long common stretch to a junction, then turn to the left or the right
+               goal, as a small cue in the observation says: the cue matters only for actions
+               15-20 steps ahead (foresight);
 - "push-park": push the block into its goal, then park the agent on a small spot: long and
                multi-stage, with a precise ending.
 
@@ -26,8 +30,8 @@ import gymnasium as gym
 import numpy as np
 import pymunk
 
-TASKS = ("reach", "push", "detour", "push-park")
-MAX_STEPS = {"reach": 40, "push": 80, "detour": 60, "push-park": 120}
+TASKS = ("reach", "push", "detour", "fork", "push-park")
+MAX_STEPS = {"reach": 40, "push": 80, "detour": 60, "fork": 60, "push-park": 120}
 
 SIZE = 100.0  # the table is [0, SIZE]^2
 AGENT_R, BLOCK_HALF, OBSTACLE_R = 3.0, 4.0, 10.0
@@ -35,6 +39,8 @@ KP, KD = 100.0, 20.0  # PD gains, as PushT
 MAX_SPEED = 60.0  # the agent's speed limit, cm/s
 SUBSTEPS, DT = 5, 0.02  # 5 physics substeps of 20 ms: one control step is 0.1 s (10 Hz)
 REACH_TOL, STOP_SPEED, GOAL_TOL = 1.5, 2.0, 8.0
+FINE_TOL = 0.75  # reach's tolerance: half of REACH_TOL, a short task that needs precise first actions
+FORK_RISE, FORK_ARM, CUE_SHIFT = 68.0, 35.0, 3.0  # junction above the start; goals beside it; cue (cm)
 OBS_DIM, ACT_DIM = 10 + len(TASKS), 2
 AGENT_XY = slice(0, 2)  # where the agent's position sits in the observation (action units)
 
@@ -84,7 +90,7 @@ class ToyEnv(gym.Env):
         self.max_steps = MAX_STEPS[task]
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (OBS_DIM,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
-        self.space, self.done = None, False
+        self.space, self.done, self.side = None, False, 0.0
 
     # -- world -------------------------------------------------------------------------
 
@@ -130,6 +136,13 @@ class ToyEnv(gym.Env):
                 goal = u(10, 90)
                 aux = goal.copy()
                 ok = far(agent, goal, 15) and not far(agent, goal, 35)
+            elif self.task == "fork":  # a common stretch up to the junction, then left or right
+                junction = np.array([rng.uniform(40, 60), rng.uniform(78, 84)])
+                agent = junction - np.array([rng.uniform(-2, 2), FORK_RISE])
+                self.side = rng.choice([-1.0, 1.0])
+                goal = junction + np.array([self.side * FORK_ARM, 0.0])
+                aux = junction
+                ok = True
             elif self.task == "detour":
                 agent = np.array([rng.uniform(35, 65), rng.uniform(8, 15)])
                 goal = np.array([rng.uniform(35, 65), rng.uniform(85, 92)])
@@ -178,7 +191,7 @@ class ToyEnv(gym.Env):
             self.space.step(DT)
         self.steps += 1
         info = self._info()
-        terminated = info["is_success"]
+        terminated = info["is_success"] or info["failed"]
         truncated = (not terminated) and self.steps >= self.max_steps
         self.done = terminated or truncated
         return self._obs(), float(terminated), terminated, truncated, info
@@ -195,23 +208,30 @@ class ToyEnv(gym.Env):
         agent = s["agent"]
         rel = lambda p: np.clip((p - agent) / SIZE, -1.0, 1.0)  # noqa: E731
         onehot = np.eye(len(TASKS))[self.task_id]
+        # The fork's goal slot shows the junction shifted CUE_SHIFT toward the goal's side, not the
+        # goal: the side is read off the small difference between the goal and aux slots.
+        goal = s["aux"] + np.array([self.side * CUE_SHIFT, 0.0]) if self.task == "fork" else s["goal"]
         return np.concatenate([np.clip(agent / (SIZE / 2) - 1.0, -1, 1), np.clip(s["agent_vel"] / MAX_SPEED, -1, 1),
-                               rel(s["block"]), rel(s["goal"]), rel(s["aux"]), onehot]).astype(np.float32)
+                               rel(s["block"]), rel(goal), rel(s["aux"]), onehot]).astype(np.float32)
 
     def _info(self) -> dict:
         s = self.state()
-        parked = lambda p: (np.linalg.norm(s["agent"] - p) < REACH_TOL  # noqa: E731
-                            and np.linalg.norm(s["agent_vel"]) < STOP_SPEED)
+        parked = lambda p, tol=REACH_TOL: (np.linalg.norm(s["agent"] - p) < tol  # noqa: E731
+                                           and np.linalg.norm(s["agent_vel"]) < STOP_SPEED)
         block_in = np.linalg.norm(s["block"] - s["goal"]) < GOAL_TOL
+        failed = False
         if self.task == "reach":
-            success = parked(s["goal"])
+            success = parked(s["goal"], FINE_TOL)
         elif self.task == "detour":
+            success = parked(s["goal"])
+        elif self.task == "fork":  # near the other goal: the wrong branch was taken, the episode ends
             success = np.linalg.norm(s["agent"] - s["goal"]) < 2 * REACH_TOL
+            failed = np.linalg.norm(s["agent"] - (2 * s["aux"] - s["goal"])) < FORK_ARM / 3
         elif self.task == "push":
             success = block_in
         else:
             success = block_in and parked(s["aux"])
-        return {"is_success": bool(success), "task": self.task}
+        return {"is_success": bool(success), "failed": bool(failed), "task": self.task}
 
     def render(self):
         if self.render_mode != "rgb_array":
@@ -228,6 +248,10 @@ class ToyEnv(gym.Env):
             dx, dy, r = np.abs(xx - cx), np.abs(yy - (px - cy)), radius * px / SIZE
             img[np.maximum(dx, dy) <= r if square else dx**2 + dy**2 <= r**2] = color
 
+        if self.task == "fork":  # the other goal in pale red, the junction and the cue in grey
+            disc(2 * s["aux"] - s["goal"], 2 * REACH_TOL, (240, 190, 190))
+            disc(s["aux"], 1.0, (150, 150, 150))
+            disc(s["aux"] + np.array([self.side * CUE_SHIFT, 0.0]), 1.0, (90, 90, 90))
         disc(s["goal"], GOAL_TOL if self.block is not None else 2 * REACH_TOL, (150, 220, 150))
         if self.task == "detour":
             disc(s["aux"], OBSTACLE_R, (90, 90, 90))
@@ -302,6 +326,8 @@ class ScriptedExpert:
         agent = s["agent"]
         if self.task == "reach":
             target = self._goto(agent, s["goal"])
+        elif self.task == "fork":  # up to just below the junction, then along the arm to the goal
+            target = self._goto(agent, s["aux"] if agent[1] < s["aux"][1] - 5.0 else s["goal"])
         elif self.task == "detour":
             target = self._goto(agent, _via(agent, s["goal"], s["aux"], OBSTACLE_R + AGENT_R + 1, self.side))
         elif self.task == "push" or np.linalg.norm(s["block"] - s["goal"]) >= GOAL_TOL / 2:
