@@ -31,7 +31,7 @@ import numpy as np
 import pymunk
 
 TASKS = ("reach", "push", "detour", "fork", "push-park")
-MAX_STEPS = {"reach": 40, "push": 80, "detour": 60, "fork": 60, "push-park": 120}
+MAX_STEPS = {"reach": 40, "push": 80, "detour": 60, "fork": 80, "push-park": 120}
 
 SIZE = 100.0  # the table is [0, SIZE]^2
 AGENT_R, BLOCK_HALF, OBSTACLE_R = 3.0, 4.0, 10.0
@@ -41,6 +41,7 @@ SUBSTEPS, DT = 5, 0.02  # 5 physics substeps of 20 ms: one control step is 0.1 s
 REACH_TOL, STOP_SPEED, GOAL_TOL = 1.5, 2.0, 8.0
 FINE_TOL = 0.75  # reach's tolerance: half of REACH_TOL, a short task that needs precise first actions
 FORK_RISE, FORK_ARM, CUE_SHIFT = 68.0, 35.0, 3.0  # junction above the start; goals beside it; cue (cm)
+FORK_SPEED = 30.0  # the expert's speed on the common stretch (cm/s): the split comes ~25 steps in
 OBS_DIM, ACT_DIM = 10 + len(TASKS), 2
 AGENT_XY = slice(0, 2)  # where the agent's position sits in the observation (action units)
 
@@ -194,7 +195,7 @@ class ToyEnv(gym.Env):
         terminated = info["is_success"] or info["failed"]
         truncated = (not terminated) and self.steps >= self.max_steps
         self.done = terminated or truncated
-        return self._obs(), float(terminated), terminated, truncated, info
+        return self._obs(), float(info["is_success"]), terminated, truncated, info
 
     def state(self) -> dict[str, np.ndarray]:
         """The true state in cm (what the scripted expert reads)."""
@@ -304,8 +305,8 @@ class ScriptedExpert:
         self.step_len = speed * KD / KP  # the PD lag at a steady `speed` (cm/s): lead by that much
         self.side = rng.choice([-1.0, 1.0])  # the detour's mode: pass left or right
 
-    def _goto(self, agent: np.ndarray, point: np.ndarray) -> np.ndarray:
-        return agent + _clip_step(point - agent, self.step_len)
+    def _goto(self, agent: np.ndarray, point: np.ndarray, step_len: float | None = None) -> np.ndarray:
+        return agent + _clip_step(point - agent, self.step_len if step_len is None else step_len)
 
     def _push(self, s) -> np.ndarray:
         agent, block, goal = s["agent"], s["block"], s["goal"]
@@ -327,7 +328,10 @@ class ScriptedExpert:
         if self.task == "reach":
             target = self._goto(agent, s["goal"])
         elif self.task == "fork":  # up to just below the junction, then along the arm to the goal
-            target = self._goto(agent, s["aux"] if agent[1] < s["aux"][1] - 5.0 else s["goal"])
+            if agent[1] < s["aux"][1] - 5.0:
+                target = self._goto(agent, s["aux"], FORK_SPEED * KD / KP)
+            else:
+                target = self._goto(agent, s["goal"])
         elif self.task == "detour":
             target = self._goto(agent, _via(agent, s["goal"], s["aux"], OBSTACLE_R + AGENT_R + 1, self.side))
         elif self.task == "push" or np.linalg.norm(s["block"] - s["goal"]) >= GOAL_TOL / 2:

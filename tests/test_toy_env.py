@@ -41,6 +41,48 @@ def test_detour_demonstrations_pass_the_obstacle_on_both_sides():
     assert 0.25 < np.mean(sides) < 0.75, "the expert should choose left and right about equally"
 
 
+def test_fork_routes_coincide_up_to_the_junction_then_split_to_both_sides():
+    sides = []
+    for ep in te.collect_demos("fork", 40):
+        x = (ep.observations[:, 0] + 1) * te.SIZE / 2
+        assert np.abs(x[:15] - x[0]).max() < 3.0, "the first 15 steps should not depend on the side"
+        assert abs(x[-1] - x[0]) > te.FORK_ARM / 2
+        sides.append(x[-1] > x[0])
+    assert 0.25 < np.mean(sides) < 0.75
+
+
+def test_fork_side_is_shown_only_by_the_small_cue():
+    env = te.make("fork")
+    by_side = {}
+    for seed in range(20):
+        obs, _ = env.reset(seed=seed)
+        by_side[env.side] = obs
+        cue = (obs[6:8] - obs[8:10]) * te.SIZE  # the goal slot minus the aux (junction) slot, cm
+        assert cue.tolist() == pytest.approx([env.side * te.CUE_SHIFT, 0.0], abs=1e-4)
+    assert set(by_side) == {-1.0, 1.0}
+
+
+def test_fork_entering_the_wrong_branch_ends_the_episode_as_a_failure():
+    env = te.make("fork")
+    env.reset(seed=0)
+    wrong = 2 * env.aux - env.goal
+    for _ in range(te.MAX_STEPS["fork"]):
+        target = np.array([env.aux[0], env.aux[1]]) if env.state()["agent"][1] < env.aux[1] - 5 else wrong
+        _, reward, terminated, truncated, info = env.step(target / (te.SIZE / 2) - 1.0)
+        if terminated or truncated:
+            break
+    assert terminated and not truncated and reward == 0.0 and not info["is_success"] and info["failed"]
+
+
+@pytest.mark.parametrize("offset, success", [(0.5, True), (1.0, False)])
+def test_reach_counts_only_a_stop_within_its_fine_tolerance(offset, success):
+    env = te.make("reach")
+    env.reset(seed=0)
+    env.agent.position = tuple(env.goal + np.array([offset, 0.0]))
+    env.agent.velocity = (0.0, 0.0)
+    assert te.FINE_TOL < 1.0 and env._info()["is_success"] is success
+
+
 @pytest.mark.parametrize("task", te.TASKS)
 def test_episode_pairs_each_observation_with_the_action_that_answered_it(task):
     ep = te.collect_demos(task, 1, seed=3)[0]
