@@ -23,12 +23,14 @@ import toy_env
 REPRESENTATIONS = ("positions", "increments")
 
 
-def build_dataset(demos: list[toy_env.Episode], H: int, representation: str = "positions"
-                  ) -> tuple[torch.Tensor, torch.Tensor]:
+def build_dataset(demos: list[toy_env.Episode], H: int, representation: str = "positions",
+                  origin: slice | None = toy_env.AGENT_XY) -> tuple[torch.Tensor, torch.Tensor]:
     """Every (observation, next H actions) pair of every episode: obs (M, obs_dim), chunks (M, H, D).
 
     A chunk that runs past its episode's end is filled with the episode's last action: the
     actions are target positions, so repeating the last one means "stay where the task ended".
+    `origin` is where the agent's position sits in the observation; None keeps the actions as
+    they are (forces, as in benchmarks/pointmaze.py, are not relative to anything).
     """
     if representation not in REPRESENTATIONS:
         raise ValueError(f"representation: expected one of {REPRESENTATIONS}, got {representation!r}")
@@ -36,7 +38,9 @@ def build_dataset(demos: list[toy_env.Episode], H: int, representation: str = "p
     for ep in demos:
         T = len(ep.actions)
         idx = np.minimum(np.arange(T)[:, None] + np.arange(H)[None, :], T - 1)  # Eq. (1): a_t .. a_{t+H-1}
-        targets = ep.actions[idx] - ep.observations[:, None, toy_env.AGENT_XY]  # relative to the chunk's start
+        targets = ep.actions[idx]
+        if origin is not None:
+            targets = targets - ep.observations[:, None, origin]  # relative to the chunk's start
         if representation == "increments":
             targets = np.diff(targets, axis=1, prepend=np.zeros_like(targets[:, :1]))
         obs.append(ep.observations)
@@ -58,11 +62,12 @@ def data_stats(obs: torch.Tensor, chunks: torch.Tensor, per_index: bool = False)
 
 
 def normalized_dataset(demos: list[toy_env.Episode], H: int, H_stats: int, representation: str = "positions",
-                       per_index: bool = False) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+                       per_index: bool = False, origin: slice | None = toy_env.AGENT_XY
+                       ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
     """The chunks of `demos` (length H) z-scored: obs (M, obs_dim), chunks (M, H, D) and the
     statistics, pooled over the first H_stats steps (so that policies of every length share them)
-    or, with per_index, one per step over all H."""
-    obs, chunks = build_dataset(demos, H, representation)
+    or, with per_index, one per step over all H. `origin` as in `build_dataset`."""
+    obs, chunks = build_dataset(demos, H, representation, origin)
     stats = data_stats(obs, chunks if per_index else chunks[:, :H_stats], per_index)
     return (obs - stats["obs_mean"]) / stats["obs_std"], (chunks - stats["act_mean"]) / stats["act_std"], stats
 

@@ -119,8 +119,9 @@ def default_run_markdown(result: dict) -> str:
             + "; slowest jobs: " + ", ".join(f"{k} {phases[k]:.0f} s" for k in slowest) + "\n")
 
 
-def write_default_run(result: dict, files: "ResultSet", phases: "Phases", t_start: float) -> str:
-    """The default run's figures, results.md and results.json into `files`; returns results.md."""
+def write_default_run(result: dict, files: "ResultSet", phases: "Phases", t_start: float, suite=None) -> str:
+    """The default run's figures, results.md and results.json into `files`; returns results.md.
+    `suite` draws the tasks' figure (the toy's by default)."""
     runs, tasks, dense = result["runs"], result["tasks"], "MoH{3..30}"
     with phases("figures"):
         horizon_figure([r for r in runs if r["execution"] == "fixed"], tasks, files.path("fig_horizons.png"))
@@ -130,7 +131,7 @@ def write_default_run(result: dict, files: "ResultSet", phases: "Phases", t_star
         if dense in result["gate_weights"]:
             horizons = next(r["horizons"] for r in runs if r["name"] == dense)
             gate_figure(result["gate_weights"][dense], horizons, files.path("fig_gate_weights.png"))
-        tasks_figure(files.path("fig_tasks.png"))
+        tasks_figure(files.path("fig_tasks.png"), suite)
     result.update(wall_seconds=time.perf_counter() - t_start, phase_seconds=phases.seconds)
     md = default_run_markdown(result)
     write_text(files.path("results.md"), md)
@@ -197,20 +198,19 @@ def horizon_figure(runs: list[dict], tasks: list[str], path) -> None:
     save_figure(fig, path)
 
 
-def tasks_figure(path, seed: int = 100_000) -> None:
-    """One frame of every toy task at the start of episode `seed`, with its expert's path."""
+def tasks_figure(path, suite=None, seed: int = 100_000) -> None:
+    """One frame of every task of `suite` (the toy's by default) at the start of episode `seed`,
+    with its expert's path."""
     import toy_env
 
+    suite = suite or toy_env.TOY
     plt = pyplot()
-    fig, axes = plt.subplots(1, len(toy_env.TASKS), figsize=(2.6 * len(toy_env.TASKS), 2.8))
-    for ax, task in zip(axes, toy_env.TASKS):
-        env = toy_env.make(task, render_mode="rgb_array")
-        env.reset(seed=seed)
-        ax.imshow(env.render(), extent=(0, toy_env.SIZE, 0, toy_env.SIZE))
-        episode, _ = toy_env.run_expert(task, seed)
-        xy = (episode.observations[:, toy_env.AGENT_XY] + 1) * toy_env.SIZE / 2
-        ax.plot(xy[:, 0], xy[:, 1], "-", color="C3", lw=1)
-        ax.set_title(f"{task} ({len(episode.actions)} steps)", fontsize=9)
+    fig, axes = plt.subplots(1, len(suite.tasks), figsize=(2.6 * len(suite.tasks), 2.8), squeeze=False)
+    for ax, task in zip(axes[0], suite.tasks):
+        frame, path_px = suite.expert_path(task, seed)  # (h, w, 3), (T, 2) in pixels from the top left
+        ax.imshow(frame)
+        ax.plot(path_px[:, 0], path_px[:, 1], "-", color="C3", lw=1)
+        ax.set_title(f"{task} ({len(path_px)} steps)", fontsize=9)
         ax.set_xticks([])
         ax.set_yticks([])
     save_figure(fig, path)

@@ -32,15 +32,18 @@ class NormalizedPolicy:
     Disagreement is left in normalized action units (Algorithm 1 only uses its ratios).
     """
 
-    def __init__(self, policy: MoHPolicy, stats: dict[str, Tensor], representation: str = "positions"):
-        self.policy, self.stats, self.representation = policy.eval(), stats, representation
+    def __init__(self, policy: MoHPolicy, stats: dict[str, Tensor], representation: str = "positions",
+                 origin: slice | None = toy_env.AGENT_XY):
+        self.policy, self.stats, self.representation, self.origin = policy.eval(), stats, representation, origin
         self.horizons = policy.horizons
 
     def __call__(self, obs: np.ndarray, noise: Tensor | None = None) -> Prediction:
         s, H = self.stats, self.horizons[-1]
         x = (torch.as_tensor(obs, dtype=torch.float32) - s["obs_mean"]) / s["obs_std"]
         pred = self.policy.predict(x, noise=noise if self.policy.config.objective == "flow" else None)
-        origin = torch.as_tensor(obs[:, toy_env.AGENT_XY], dtype=torch.float32)  # (B, D)
+        D = self.policy.config.act_dim
+        origin = (torch.zeros(len(obs), D) if self.origin is None  # actions that are not relative (forces)
+                  else torch.as_tensor(obs[:, self.origin], dtype=torch.float32))  # (B, D)
         mean, std = (s[k] if s[k].dim() == 1 else s[k][:H] for k in ("act_mean", "act_std"))  # pooled or per step
         fused = decode(pred.fused * std + mean, self.representation) + origin[:, None]
         per_h = decode(pred.per_horizon * std + mean, self.representation) + origin[:, None, None]
@@ -63,18 +66,19 @@ class Rollouts:
 
 
 def evaluate(policy: NormalizedPolicy, task: str, seeds: list[int], n_exec: int = 5,
-             dynamic: dict | None = None, noise_seed: int = 0, ate: dict | None = None) -> Rollouts:
+             dynamic: dict | None = None, noise_seed: int = 0, ate: dict | None = None,
+             make_env=toy_env.make) -> Rollouts:
     """Roll out `policy` on the episode `seeds` of `task` in lockstep.
 
     Fixed execution runs the first `n_exec` actions of each chunk; `dynamic={"r": .., "n": ..,
     "m": ..}` runs Algorithm 1's prefix instead; `ate={"alpha": .., "k": ..}` queries the policy
     at every step and executes CogACT's adaptive temporal ensemble of the last k chunks. Each
     call draws noise for every episode, so an episode's noise does not depend on which other
-    episodes are still running.
+    episodes are still running. `make_env(task)` builds one environment (toy_env's by default).
     """
     hs = policy.horizons
-    H, D = hs[-1], toy_env.ACT_DIM
-    envs = [toy_env.make(task) for _ in seeds]
+    H, D = hs[-1], policy.policy.config.act_dim
+    envs = [make_env(task) for _ in seeds]
     obs = np.stack([env.reset(seed=int(s))[0] for env, s in zip(envs, seeds)])
     active = np.ones(len(seeds), bool)
     out = Rollouts(success=np.zeros(len(seeds), bool))
@@ -113,20 +117,21 @@ def evaluate(policy: NormalizedPolicy, task: str, seeds: list[int], n_exec: int 
 
 
 def record_episode(policy: NormalizedPolicy, task: str, seed: int, n_exec: int = 5, noise_seed: int = 0,
-                   every: int = 3) -> tuple[list[np.ndarray], bool]:
+                   every: int = 3, make_env=toy_env.make) -> tuple[list[np.ndarray], bool]:
     """Rendered frames (H, W, 3) of one episode with fixed execution of n_exec actions, one every
     `every` control steps and the last, and its success."""
-    env = toy_env.make(task, render_mode="rgb_array")
+    env = make_env(task, render_mode="rgb_array")
     obs, _ = env.reset(seed=int(seed))
     gen = torch.Generator().manual_seed(noise_seed)
-    frames, done, info = [env.render()], False, {"is_success": False}
+    frames, done, info, steps = [env.render()], False, {"is_success": False}, 0
     while not done:
-        noise = torch.randn(1, policy.horizons[-1], toy_env.ACT_DIM, generator=gen)
+        noise = torch.randn(1, policy.horizons[-1], policy.policy.config.act_dim, generator=gen)
         chunk = policy(obs[None], noise).fused[0].numpy()
         for action in chunk[:n_exec]:
             obs, _, terminated, truncated, info = env.step(action)
             done = terminated or truncated
-            if done or env.steps % every == 0:
+            steps += 1
+            if done or steps % every == 0:
                 frames.append(env.render())
             if done:
                 break

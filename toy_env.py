@@ -378,3 +378,47 @@ def collect_demos(task: str, n_episodes: int, seed: int = 0) -> list[Episode]:
 def expert_success_rate(task: str, n_episodes: int, seed: int = 0) -> float:
     """The scripted expert's success rate on episode seeds seed .. seed + n_episodes - 1."""
     return float(np.mean([run_expert(task, seed + i)[1] for i in range(n_episodes)]))
+
+
+# ---------------------------------------------------------------------------------------
+# The suite, as train_toy.py drives it
+# ---------------------------------------------------------------------------------------
+
+
+class ToySuite:
+    """What `train_toy.main` needs of a benchmark, for the toy's tasks (a module-level class, so a
+    worker process can unpickle it; `benchmarks/pointmaze.py` defines the same for a maze).
+
+    `origin` is where the agent's position sits in the observation: the toy's actions are target
+    positions, predicted relative to it (`data.build_dataset`); None means actions as they are.
+    """
+
+    name = "toy"
+    tasks = TASKS
+    obs_dim, act_dim, origin = OBS_DIM, ACT_DIM, AGENT_XY
+    supports_studies = True
+
+    def key(self) -> dict:
+        """What, beyond the config, determines a checkpoint trained on this suite (nothing here)."""
+        return {}
+
+    def make(self, task: str, render_mode: str | None = None) -> ToyEnv:
+        return make(task, render_mode)
+
+    def collect_demos(self, task: str, n_episodes: int, seed: int = 0) -> list[Episode]:
+        return collect_demos(task, n_episodes, seed)
+
+    def expert_success_rate(self, task: str, n_episodes: int, seed: int = 0) -> float:
+        return expert_success_rate(task, n_episodes, seed)
+
+    def expert_path(self, task: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
+        """The first frame of episode `seed` and the expert's path on it, in the frame's pixels."""
+        env = make(task, render_mode="rgb_array")
+        env.reset(seed=seed)
+        frame = env.render()
+        episode, _ = run_expert(task, seed)
+        xy = (episode.observations[:, AGENT_XY] + 1) / 2 * frame.shape[0]  # (T, 2), y up
+        return frame, np.stack([xy[:, 0], frame.shape[0] - xy[:, 1]], axis=1)
+
+
+TOY = ToySuite()

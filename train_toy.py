@@ -191,18 +191,21 @@ def parse_config(argv: list[str] | None = None) -> Config:
 def evaluate_one(trainer: Trainer, name: str, seed: int, execution: str, r: float | None) -> tuple:
     """One (trained) policy, one execution setting, every task: (run record, gate weights, seconds)."""
     t0, cfg = time.perf_counter(), trainer.cfg
-    policy = NormalizedPolicy(trainer.get(name, seed)[0], trainer.stats, cfg.representation)
+    suite = trainer.suite
+    policy = NormalizedPolicy(trainer.get(name, seed)[0], trainer.stats, cfg.representation, suite.origin)
     dyn = None if r is None else {"r": r, "n": cfg.dynamic_n, "m": cfg.dynamic_m}
     n_exec = cfg.n_exec if r is None else cfg.dynamic_n
     eval_seeds = list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task))
-    results = {t: evaluate(policy, t, eval_seeds, n_exec=n_exec, dynamic=dyn, noise_seed=seed) for t in toy_env.TASKS}
+    results = {t: evaluate(policy, t, eval_seeds, n_exec=n_exec, dynamic=dyn, noise_seed=seed, make_env=suite.make)
+               for t in suite.tasks}
     label = name if r is None else f"{name} dynamic r={r}"
     alphas = {t: res.alpha_mean.round(5).tolist() for t, res in results.items()}
     record = run_record(label, cfg.objective, policy.horizons, execution, n_exec, r, seed, results)
     return record, alphas, time.perf_counter() - t0
 
 
-def main(argv: list[str] | None = None) -> dict:
+def main(argv: list[str] | None = None, suite=toy_env.TOY) -> dict:
+    """The default run (or --study) on `suite`: the toy's tasks, or a maze of benchmarks/pointmaze.py."""
     try:
         cfg = parse_config(argv)
         world = distributed.init_from_env()  # this process's place under torchrun (a world of one otherwise)
@@ -218,26 +221,28 @@ def main(argv: list[str] | None = None) -> dict:
         print("config " + json.dumps(dataclasses.asdict(cfg)), flush=True)
     log("dist", world_size=world.size, rank=world.rank, balance_stats=cfg.balance_stats,
         threads_per_process=torch.get_num_threads(), jobs=cfg.jobs)
-    tasks = list(toy_env.TASKS)
+    tasks = list(suite.tasks)
 
     # -- demonstrations and the dataset --
     with phases("demonstrations"):
-        by_task = {task: toy_env.collect_demos(task, cfg.demos_per_task, seed=0) for task in tasks}
+        by_task = {task: suite.collect_demos(task, cfg.demos_per_task, seed=0) for task in tasks}
         # Chunks as long as the longest policy needs (a policy trains on their first H steps); the
         # statistics come from the default run's 30-step chunks, whatever policies are trained.
         H_data = max(SPECS[n]["horizons"][-1] for n in [*cfg.policy_names(), *SINGLES])
         obs_n, chunks_n, stats = normalized_dataset([d for task in tasks for d in by_task[task]], H_data,
                                                     max(hs[-1] for _, hs in POLICIES), cfg.representation,
-                                                    cfg.per_index_norm)
+                                                    cfg.per_index_norm, suite.origin)
     log("data", samples=len(obs_n), chunk=H_data, fill="last-action", elapsed_s=phases.seconds["demonstrations"])
-    trainer = Trainer(cfg, obs_n, chunks_n, stats, SPECS, world, log)
+    trainer = Trainer(cfg, obs_n, chunks_n, stats, SPECS, world, log, suite)
     if cfg.study:
+        if not suite.supports_studies:
+            raise SystemExit(f"error: --study runs on the toy's tasks only, not on {suite.name}")
         if world.size > 1:
             raise SystemExit("error: --study runs in one process, not under torchrun")
         return studies.run(cfg, tasks, list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task)), by_task,
                            trainer, t_start)
     with phases("expert"):
-        expert = {t: toy_env.expert_success_rate(t, cfg.episodes_per_task, cfg.eval_seed) for t in tasks}
+        expert = {t: suite.expert_success_rate(t, cfg.episodes_per_task, cfg.eval_seed) for t in tasks}
     log("expert", **{f"success/{t}": v for t, v in expert.items()})
 
     # -- training (workers, or every rank together under torchrun), then evaluation on rank 0 --
@@ -264,18 +269,19 @@ def main(argv: list[str] | None = None) -> dict:
 
     film_of = next(n for n in [studies.DENSE, *cfg.policies] if n in cfg.policies)  # the rollout GIF's policy
     with phases("film"):
-        film_policy = NormalizedPolicy(trainer.get(film_of, cfg.seeds[0])[0], stats, cfg.representation)
-        films = {t: record_episode(film_policy, t, cfg.eval_seed, cfg.n_exec, cfg.seeds[0]) for t in tasks}
+        film_policy = NormalizedPolicy(trainer.get(film_of, cfg.seeds[0])[0], stats, cfg.representation, suite.origin)
+        films = {t: record_episode(film_policy, t, cfg.eval_seed, cfg.n_exec, cfg.seeds[0], make_env=suite.make)
+                 for t in tasks}
 
     # -- report: one set of files, replaced together --
-    result = {"config": dataclasses.asdict(cfg), "tasks": tasks, "expert_success": expert, "runs": runs,
+    result = {"config": dataclasses.asdict(cfg), "suite": suite.name, "tasks": tasks, "expert_success": expert, "runs": runs,
               "comparisons": claims.default_comparisons(runs, tasks), "gate_weights": alphas,
               "checkpoints_reused": n_cached, "policies_trained": len(names) - n_cached}
     with report.ResultSet(cfg.out) as files:
         with phases("film"):
             report.rollout_gif(films, f"{film_of}, seed {cfg.seeds[0]}, episode {cfg.eval_seed}",
                                files.path("rollouts.gif"))
-        md = report.write_default_run(result, files, phases, t_start)
+        md = report.write_default_run(result, files, phases, t_start, suite)
     print("\n" + md, flush=True)
     log("done", out=cfg.out, wall_s=time.perf_counter() - t_start)
     distributed.close(world)

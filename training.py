@@ -139,6 +139,7 @@ class Trainer:
     specs: dict[str, dict]  # policy name -> PolicyConfig settings (at least the horizons)
     world: distributed.World = field(default_factory=distributed.World)
     log: Log = field(default_factory=Log)
+    suite: object = toy_env.TOY  # the benchmark: its observation and action sizes, its key
 
     def spec(self, name: str) -> dict:
         if name not in self.specs:
@@ -149,10 +150,10 @@ class Trainer:
         """Policy `name` trained with `seed` (and `objective`, None for --objective): loaded from
         its checkpoint when one matches, else trained and saved. Returns (policy, was_cached)."""
         cfg = for_objective(self.cfg, objective)
-        pcfg = PolicyConfig(obs_dim=toy_env.OBS_DIM, act_dim=toy_env.ACT_DIM, objective=cfg.objective,
+        pcfg = PolicyConfig(obs_dim=self.suite.obs_dim, act_dim=self.suite.act_dim, objective=cfg.objective,
                             width=cfg.width, depth=cfg.depth, heads=cfg.heads, context_tokens=cfg.context_tokens,
                             **self.spec(name))
-        key = train_key(pcfg, cfg, seed)
+        key = {**train_key(pcfg, cfg, seed), **self.suite.key()}
         path = checkpoint_path(name, cfg, seed)
         loaded = load_checkpoint(path, key)
         if loaded is not None:
