@@ -57,8 +57,11 @@ def default_comparisons(runs: list[dict], tasks: list[str]) -> list[dict]:
 
 
 def decidable(result: dict) -> bool:
-    """Whether the run has every policy C1-C4 compare (the default run's five, with dynamic inference)."""
-    names = {r["name"] for r in result["runs"]}
+    """Whether the run has every policy and task C1-C4 compare (the default run's five policies,
+    with dynamic inference, on the toy's tasks)."""
+    names, tasks = {r["name"] for r in result["runs"]}, {*result["tasks"], "average"}
+    if any(row[4] not in tasks for row in DEFAULT_CLAIMS):  # the claims name the toy's tasks
+        return False
     return {"H=10", "H=20", "H=30", "MoH{10,20,30}", "MoH{3..30}"} <= names and any(
         r["execution"] == "dynamic" for r in result["runs"])
 

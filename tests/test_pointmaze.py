@@ -1,0 +1,105 @@
+"""Spec of benchmarks/pointmaze.py: the toy's run on gymnasium-robotics' PointMaze (the optional
+extra of requirements-maze.txt, which .ci/run installs)."""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("gymnasium_robotics", reason="the optional extra: pip install -r requirements-maze.txt")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import pointmaze as pm  # noqa: E402
+
+UMAZE = [[1, 1, 1, 1, 1], [1, 0, 0, 0, 1], [1, 1, 1, 0, 1], [1, 0, 0, 0, 1], [1, 1, 1, 1, 1]]
+
+
+@pytest.mark.parametrize("env_id", pm.MAZES)
+def test_waypoint_expert_succeeds_on_at_least_95_percent_of_every_maze(env_id):
+    suite = pm.MazeSuite(env_id)
+    assert suite.expert_success_rate(suite.name, 20, seed=1000) >= 0.95
+
+
+def test_breadth_first_distances_follow_the_corridor_of_the_u():
+    dist = pm._distances(UMAZE, (3, 1))  # from the end of the U's lower arm
+    assert dist == {(3, 1): 0, (3, 2): 1, (3, 3): 2, (2, 3): 3, (1, 3): 4, (1, 2): 5, (1, 1): 6}
+
+
+def test_expert_waypoint_is_the_next_cell_centre_on_the_route_then_the_goal():
+    suite = pm.MazeSuite()
+    env = suite.make(suite.name)
+    env.reset(seed=0)
+    expert = pm.WaypointExpert(env, np.random.default_rng(0))
+    for cell, d in expert.dist.items():
+        xy = env.maze.cell_rowcol_to_xy(np.array(cell))
+        wp = expert.waypoint(xy)
+        if d == 0:
+            assert np.allclose(wp, env.last["desired_goal"])
+        else:
+            assert expert.dist[env.cell(wp)] == d - 1 and np.allclose(wp, env.maze.cell_rowcol_to_xy(np.array(env.cell(wp))))
+
+
+def test_observation_is_position_velocity_and_goal_flattened():
+    env = pm.MazeSuite().make("UMaze")
+    obs, _ = env.reset(seed=3)
+    assert obs.shape == (pm.OBS_DIM,) and obs.dtype == np.float32
+    assert np.allclose(obs[:4], env.last["observation"]) and np.allclose(obs[4:], env.last["desired_goal"])
+    with pytest.raises(ValueError, match="action"):
+        env.step(np.array([np.nan, 0.0]))
+
+
+def test_episode_ends_on_success_and_reports_it():
+    suite = pm.MazeSuite()
+    episode, success = suite.run_expert(5)
+    env = suite.make(suite.name)
+    env.reset(seed=5)
+    for action in episode.actions:
+        _, reward, terminated, truncated, info = env.step(action)
+    assert success and terminated and not truncated and info["is_success"] and reward == 1.0
+
+
+def test_custom_maze_map_runs_and_bad_maps_raise_value_error(tmp_path):
+    corridor = [[1, 1, 1, 1, 1, 1], [1, 0, 0, 0, 0, 1], [1, 1, 1, 1, 1, 1]]
+    suite = pm.MazeSuite(maze_map=corridor)
+    assert suite.name == "UMaze-custom" and suite.expert_success_rate(suite.name, 5) == 1.0
+    for bad, why in [([[1, 1], [1, 1]], "rows"), ([[1, 1, 1], [1, 0, 0], [1, 1, 1]], "border"),
+                     ([[1, 1, 1], [1, 2, 1], [1, 1, 1]], "cells"), ([[1, 1, 1], [1, 0, 1], [1, 1, 1]], "2 free"),
+                     ([[1, 1, 1, 1, 1], [1, 0, 1, 0, 1], [1, 1, 1, 1, 1]], "reachable")]:
+        with pytest.raises(ValueError, match="maze_map"):
+            pm.MazeSuite(maze_map=bad)
+    with pytest.raises(ValueError, match="env"):
+        pm.MazeSuite("CartPole-v1")
+    path = tmp_path / "maze.json"
+    path.write_text("[[1, 1], [1")
+    with pytest.raises(SystemExit) as e:
+        pm.main(["--maze-map", str(path), "--expert-only"])
+    assert e.value.code == 2
+
+
+def test_expert_only_prints_its_success_rate_as_the_last_line(capsys):
+    rate = pm.main(["--env", "PointMaze_UMaze-v3", "--expert-only", "--episodes", "4"])
+    assert capsys.readouterr().out.strip().splitlines()[-1] == f"expert_success={rate:.2f}" and rate >= 0.75
+
+
+def test_render_draws_walls_goal_and_agent():
+    env = pm.MazeSuite().make("UMaze", render_mode="rgb_array")
+    env.reset(seed=0)
+    colours = {tuple(c) for c in env.render().reshape(-1, 3)}
+    assert {(90, 90, 90), (245, 245, 245), (150, 220, 150), (60, 90, 200)} <= colours
+
+
+def test_quick_run_writes_the_toys_outputs_for_a_maze(tmp_path):
+    out = tmp_path / "run"
+    pm.main(["--env", "PointMaze_UMaze-v3", "--max-steps", "40", "--quick", "--out", str(out)])
+    res = json.loads((out / "results.json").read_text())
+    assert res["suite"] == "UMaze" and res["tasks"] == ["UMaze"] and res["expert_success"]["UMaze"] >= 0
+    names = {r["name"] for r in res["runs"]}
+    assert {"H=10", "H=20", "H=30", "MoH{10,20,30}", "MoH{3..30}"} <= names
+    assert any(r["execution"] == "dynamic" for r in res["runs"])
+    assert all(len(r["outcomes"]["UMaze"]) == r["episodes_per_task"] for r in res["runs"])
+    assert {c["task"] for c in res["comparisons"]} == {"UMaze", "average"}
+    for name in ("results.md", "fig_horizons.png", "fig_tasks.png", "rollouts.gif"):
+        assert (out / name).stat().st_size > 0, name
+    assert not (out / "claims.md").exists()  # the paper's claims name the toy's tasks
