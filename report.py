@@ -289,6 +289,47 @@ def gate_figure(alpha: dict[str, np.ndarray], horizons: list[int], path) -> None
 # ---------------------------------------------------------------------------------------
 
 
+def merged_runs(results: list[dict]) -> tuple[list[dict], list[str]]:
+    """The runs of several results.json files (one benchmark each, e.g. one maze each) as one run
+    per (policy, execution, seed) over all their tasks, and the tasks; a policy missing from any
+    file is left out. The average is then over the files' tasks."""
+    tasks = [t for res in results for t in res["tasks"]]
+    if len(set(tasks)) != len(tasks):
+        raise ValueError(f"results: expected files with distinct tasks, got {tasks}")
+    merged: dict[tuple, dict] = {}
+    for res in results:
+        for r in res["runs"]:
+            key = (r["name"], r["execution"], r["r"], r["n_exec"], r["seed"])
+            m = merged.setdefault(key, {**r, "success": {}, "outcomes": {}, "throughputs": []})
+            m["success"].update(r["success"])
+            m["outcomes"].update(r["outcomes"])
+            m["throughputs"].append(r["throughput"])
+    out = []
+    for m in merged.values():
+        if set(m["success"]) == set(tasks):
+            m["avg_success"] = float(np.mean([m["success"][t] for t in tasks]))
+            m["throughput"] = float(np.mean(m.pop("throughputs")))
+            out.append(m)
+    return out, tasks
+
+
+def merged_markdown(results: list[dict]) -> str:
+    """One success table, the default comparisons and the experts over several results.json files."""
+    runs, tasks = merged_runs(results)
+    fixed = [r for r in runs if r["execution"] == "fixed"]
+    dense = [r for r in runs if r["execution"] == "dynamic" or r["name"] == "MoH{3..30}"]
+    expert = {t: v for res in results for t, v in res["expert_success"].items()}
+    n = results[0]["config"]["episodes_per_task"]
+    seeds = results[0]["config"]["seeds"]
+    return (f"### Success rates ({n} episodes per task, training seeds {seeds}; fixed execution of 5)\n\n"
+            f"{success_table(fixed, tasks)}\n\n"
+            + (f"### Dynamic inference (MoH{{3..30}}, Algorithm 1)\n\n{success_table(dense, tasks)}\n\n"
+               if any(r["execution"] == "dynamic" for r in runs) else "")
+            + f"### Paired differences of success (points, a − b, 95% interval; see paired.py)\n\n"
+            f"{comparison_table(claims.default_comparisons(runs, tasks), tasks)}\n\n"
+            f"### Scripted expert (the same episode seeds)\n\n{expert_table(expert, n)}\n")
+
+
 def paste_into_readme(readme: str | Path, marker: str, text: str) -> None:
     """Replace what stands between `<!-- marker:start -->` and `<!-- marker:end -->`."""
     path = Path(readme)
@@ -309,14 +350,20 @@ def documents_with(marker: str, root: str | Path = ".") -> list[Path]:
 
 
 if __name__ == "__main__":
+    import json
     import sys
 
+    if len(sys.argv) >= 3 and sys.argv[1] == "merge":  # python report.py merge A.json B.json ...: one table
+        print(merged_markdown([json.loads(Path(p).read_text()) for p in sys.argv[2:]]))
+        raise SystemExit(0)
     if len(sys.argv) != 3:
         raise SystemExit("usage: python report.py MARKER FILE  (pastes FILE between the markers, in README.md "
-                         "or whichever page of docs/ holds them)")
+                         "or whichever page of docs/ holds them); python report.py merge RESULTS.json ...")
     if not Path(sys.argv[2]).is_file():
         raise SystemExit(f"error: FILE: {sys.argv[2]} is not a file")
     marker, source = sys.argv[1], Path(sys.argv[2]).read_text()
+    if f"<!-- {marker}:start -->" in source:
+        raise SystemExit(f"error: FILE: {sys.argv[2]} holds the marker {marker!r} itself (give the run's results.md)")
     pages = documents_with(marker)
     if not pages:
         raise SystemExit(f"error: no page of README.md or docs/ holds the marker {marker!r}")

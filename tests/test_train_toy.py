@@ -362,3 +362,21 @@ def test_study_claims_read_each_interval_against_the_claimed_sign():
     assert rows["C6"]["verdict"] == "held" and rows["C7"]["verdict"] == "held"
     assert rows["C8"]["verdict"] == "not held"  # below H=30: a part of the claim fails
     assert "+1.00 cm" in rows["C7"]["ours"]
+
+
+def _run(name, task, outcomes, throughput=5.0):
+    return {"name": name, "execution": "fixed", "r": None, "n_exec": 5, "seed": 0, "horizons": [10],
+            "episodes_per_task": len(outcomes), "success": {task: float(np.mean(outcomes))},
+            "outcomes": {task: outcomes}, "avg_success": float(np.mean(outcomes)), "throughput": throughput}
+
+
+def test_merged_runs_join_a_policy_over_every_files_tasks_and_drop_one_missing_anywhere():
+    a = {"tasks": ["A"], "runs": [_run("H=10", "A", [1, 1]), _run("H=30", "A", [0, 1])]}
+    b = {"tasks": ["B"], "runs": [_run("H=10", "B", [0, 0], throughput=7.0)]}
+    runs, tasks = report.merged_runs([a, b])
+    assert tasks == ["A", "B"] and [r["name"] for r in runs] == ["H=10"]
+    (r,) = runs
+    assert r["success"] == {"A": 1.0, "B": 0.0} and r["outcomes"] == {"A": [1, 1], "B": [0, 0]}
+    assert r["avg_success"] == 0.5 and r["throughput"] == 6.0
+    with pytest.raises(ValueError, match="results"):
+        report.merged_runs([a, a])
