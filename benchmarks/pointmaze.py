@@ -23,14 +23,18 @@ agent's position), 5 executed per chunk, on the same episode seeds, as on the to
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import sys
 from collections import deque
 from pathlib import Path
 
 import gymnasium as gym
-import gymnasium_robotics
 import numpy as np
+
+with contextlib.redirect_stderr(io.StringIO()):  # its import prints a notice about its Adroit envs, not ours
+    import gymnasium_robotics
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 

@@ -40,3 +40,19 @@ def test_every_relative_link_resolves(page):
         assert path.exists(), f"{page.name}: link {link!r} points at a missing file"
         if fragment and path.suffix == ".md":
             assert fragment in anchors(path), f"{page.name}: link {link!r} has no heading #{fragment}"
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_paste_markers_come_in_pairs_and_never_nest(page):
+    tags = re.findall(r"<!-- ([\w.-]+):(start|end) -->", page.read_text())
+    open_marker = None
+    for name, kind in tags:
+        if kind == "start":
+            assert open_marker is None, f"{page.name}: {name!r} starts inside {open_marker!r}"
+            open_marker = name
+        else:
+            assert open_marker == name, f"{page.name}: {name!r} ends without its start"
+            open_marker = None
+    assert open_marker is None, f"{page.name}: {open_marker!r} never ends"
+    names = [n for n, k in tags if k == "start"]
+    assert len(names) == len(set(names)), f"{page.name}: a marker appears twice"
