@@ -208,6 +208,8 @@ def main(argv: list[str] | None = None, suite=toy_env.TOY) -> dict:
     """The default run (or --study) on `suite`: the toy's tasks, or a maze of benchmarks/pointmaze.py."""
     try:
         cfg = parse_config(argv)
+        if cfg.study and not suite.supports_studies:
+            raise ValueError(f"study: the studies run on the toy's tasks only, not on {suite.name}")
         world = distributed.init_from_env()  # this process's place under torchrun (a world of one otherwise)
         world.shard(cfg.batch_size)  # the global batch must split evenly over the ranks
         if world.main:
@@ -235,8 +237,6 @@ def main(argv: list[str] | None = None, suite=toy_env.TOY) -> dict:
     log("data", samples=len(obs_n), chunk=H_data, fill="last-action", elapsed_s=phases.seconds["demonstrations"])
     trainer = Trainer(cfg, obs_n, chunks_n, stats, SPECS, world, log, suite)
     if cfg.study:
-        if not suite.supports_studies:
-            raise SystemExit(f"error: --study runs on the toy's tasks only, not on {suite.name}")
         if world.size > 1:
             raise SystemExit("error: --study runs in one process, not under torchrun")
         return studies.run(cfg, tasks, list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task)), by_task,

@@ -78,6 +78,13 @@ def test_custom_maze_map_runs_and_bad_maps_raise_value_error(tmp_path):
     assert e.value.code == 2
 
 
+def test_studies_are_refused_on_a_maze_before_any_work(tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        pm.main(["--study", "ablations", "--quick", "--out", str(tmp_path / "run")])
+    assert e.value.code == 2 and "toy's tasks only" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
 def test_expert_only_prints_its_success_rate_as_the_last_line(capsys):
     rate = pm.main(["--env", "PointMaze_UMaze-v3", "--expert-only", "--episodes", "4"])
     assert capsys.readouterr().out.strip().splitlines()[-1] == f"expert_success={rate:.2f}" and rate >= 0.75
