@@ -105,7 +105,8 @@ def default_run_markdown(result: dict) -> str:
     slowest = sorted((k for k in phases if k.startswith(("train ", "evaluate "))), key=lambda k: -phases[k])[:4]
     dynamic = (f"### Dynamic inference (MoH{{3..30}}, Algorithm 1 with n={cfg['dynamic_n']}, m={cfg['dynamic_m']})"
                f"\n\n{success_table(dense, tasks)}\n\n") if any(r["execution"] == "dynamic" for r in runs) else ""
-    return (f"### Success rates ({cfg['objective']}, {cfg['representation']}"
+    actions = result.get("actions", cfg["representation"])  # "positions", "increments" or the env's own
+    return (f"### Success rates ({cfg['objective']}, {actions}"
             f"{', per-step normalization' if cfg['per_index_norm'] else ''}, fixed execution of {cfg['n_exec']} "
             f"actions, {n} episodes per task from seed {cfg['eval_seed']}, training seeds {seeds})\n\n"
             f"{success_table(fixed, tasks)}\n\n{dynamic}"

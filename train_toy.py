@@ -274,7 +274,8 @@ def main(argv: list[str] | None = None, suite=toy_env.TOY) -> dict:
                  for t in tasks}
 
     # -- report: one set of files, replaced together --
-    result = {"config": dataclasses.asdict(cfg), "suite": suite.name, "tasks": tasks, "expert_success": expert, "runs": runs,
+    actions = cfg.representation if suite.origin is not None else "the env's actions as they are"
+    result = {"config": dataclasses.asdict(cfg), "suite": suite.name, "actions": actions, "tasks": tasks, "expert_success": expert, "runs": runs,
               "comparisons": claims.default_comparisons(runs, tasks), "gate_weights": alphas,
               "checkpoints_reused": n_cached, "policies_trained": len(names) - n_cached}
     with report.ResultSet(cfg.out) as files:

@@ -102,6 +102,7 @@ def test_quick_run_writes_the_toys_outputs_for_a_maze(tmp_path):
     pm.main(["--env", "PointMaze_UMaze-v3", "--max-steps", "40", "--quick", "--out", str(out)])
     res = json.loads((out / "results.json").read_text())
     assert res["suite"] == "UMaze" and res["tasks"] == ["UMaze"] and res["expert_success"]["UMaze"] >= 0
+    assert res["actions"] == "the env's actions as they are" and "the env's actions" in (out / "results.md").read_text()
     names = {r["name"] for r in res["runs"]}
     assert {"H=10", "H=20", "H=30", "MoH{10,20,30}", "MoH{3..30}"} <= names
     assert any(r["execution"] == "dynamic" for r in res["runs"])
