@@ -275,7 +275,8 @@ def main(argv: list[str] | None = None, suite=toy_env.TOY) -> dict:
 
     # -- report: one set of files, replaced together --
     actions = cfg.representation if suite.origin is not None else "the env's actions as they are"
-    result = {"config": dataclasses.asdict(cfg), "suite": suite.name, "actions": actions, "tasks": tasks, "expert_success": expert, "runs": runs,
+    result = {"config": dataclasses.asdict(cfg), "suite": suite.name, "actions": actions, "tasks": tasks,
+              "expert_success": expert, "runs": runs,
               "comparisons": claims.default_comparisons(runs, tasks), "gate_weights": alphas,
               "checkpoints_reused": n_cached, "policies_trained": len(names) - n_cached}
     with report.ResultSet(cfg.out) as files:

@@ -173,7 +173,8 @@ class MazeSuite:
             raise ValueError(f"env: expected a registered PointMaze id (e.g. {', '.join(MAZES)}), got {env_id!r}")
         if max_steps is not None and (isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1):
             raise ValueError(f"max_steps: expected an int >= 1, got {max_steps!r}")
-        self.env_id, self.maze_map, self.max_steps = env_id, None if maze_map is None else check_maze_map(maze_map), max_steps
+        self.env_id, self.max_steps = env_id, max_steps
+        self.maze_map = None if maze_map is None else check_maze_map(maze_map)
         short = env_id.removeprefix("PointMaze_").rsplit("-v", 1)[0]
         self.name = short if maze_map is None else f"{short}-custom"
         self.tasks = (self.name,)

@@ -38,7 +38,8 @@ def test_expert_waypoint_is_the_next_cell_centre_on_the_route_then_the_goal():
         if d == 0:
             assert np.allclose(wp, env.last["desired_goal"])
         else:
-            assert expert.dist[env.cell(wp)] == d - 1 and np.allclose(wp, env.maze.cell_rowcol_to_xy(np.array(env.cell(wp))))
+            centre = env.maze.cell_rowcol_to_xy(np.array(env.cell(wp)))
+            assert expert.dist[env.cell(wp)] == d - 1 and np.allclose(wp, centre)
 
 
 def test_observation_is_position_velocity_and_goal_flattened():
