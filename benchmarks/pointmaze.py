@@ -119,6 +119,8 @@ class MazeEnv:
         """A top-down picture: walls dark, the goal's success disc green, the agent blue."""
         if self.render_mode != "rgb_array":
             return None
+        if self.last is None:
+            raise gym.error.ResetNeeded("render() called before reset(): there is no scene to draw yet")
         grid, px = np.array(self.maze.maze_map), 24
         img = np.where(np.kron(grid, np.ones((px, px)))[..., None] == 1, 90, 245).repeat(3, -1).astype(np.uint8)
         yy, xx = np.mgrid[0:img.shape[0], 0:img.shape[1]]

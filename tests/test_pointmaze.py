@@ -5,6 +5,7 @@ import json
 import sys
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -93,6 +94,8 @@ def test_expert_only_prints_its_success_rate_as_the_last_line(capsys):
 
 def test_render_draws_walls_goal_and_agent():
     env = pm.MazeSuite().make("UMaze", render_mode="rgb_array")
+    with pytest.raises(gym.error.ResetNeeded):
+        env.render()
     env.reset(seed=0)
     colours = {tuple(c) for c in env.render().reshape(-1, 3)}
     assert {(90, 90, 90), (245, 245, 245), (150, 220, 150), (60, 90, 200)} <= colours
