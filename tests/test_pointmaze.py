@@ -2,6 +2,7 @@
 extra of requirements-maze.txt, which .ci/run installs)."""
 
 import json
+import pickle
 import sys
 from pathlib import Path
 
@@ -103,7 +104,7 @@ def test_render_draws_walls_goal_and_agent():
 
 def test_quick_run_writes_the_toys_outputs_for_a_maze(tmp_path):
     out = tmp_path / "run"
-    pm.main(["--env", "PointMaze_UMaze-v3", "--max-steps", "40", "--quick", "--out", str(out)])
+    pm.main(["--env", "PointMaze_UMaze-v3", "--max-steps", "40", "--quick", "--jobs", "1", "--out", str(out)])
     res = json.loads((out / "results.json").read_text())
     assert res["suite"] == "UMaze" and res["tasks"] == ["UMaze"] and res["expert_success"]["UMaze"] >= 0
     assert res["actions"] == "the env's actions as they are" and "the env's actions" in (out / "results.md").read_text()
@@ -115,3 +116,10 @@ def test_quick_run_writes_the_toys_outputs_for_a_maze(tmp_path):
     for name in ("results.md", "fig_horizons.png", "fig_tasks.png", "rollouts.gif"):
         assert (out / name).stat().st_size > 0, name
     assert not (out / "claims.md").exists()  # the paper's claims name the toy's tasks
+
+
+def test_suite_survives_pickling_as_a_spawned_worker_receives_it():
+    suite = pm.MazeSuite("PointMaze_Medium-v3", max_steps=50)
+    copy = pickle.loads(pickle.dumps(suite))
+    assert copy.key() == suite.key() and copy.tasks == suite.tasks
+    assert np.array_equal(copy.run_expert(3)[0].actions, suite.run_expert(3)[0].actions)
