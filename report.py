@@ -320,9 +320,9 @@ def merged_markdown(results: list[dict]) -> str:
     fixed = [r for r in runs if r["execution"] == "fixed"]
     dense = [r for r in runs if r["execution"] == "dynamic" or r["name"] == "MoH{3..30}"]
     expert = {t: v for res in results for t, v in res["expert_success"].items()}
-    n = results[0]["config"]["episodes_per_task"]
-    seeds = results[0]["config"]["seeds"]
-    return (f"### Success rates ({n} episodes per task, training seeds {seeds}; fixed execution of 5)\n\n"
+    cfg = results[0]["config"]
+    n, seeds = cfg["episodes_per_task"], cfg["seeds"]
+    return (f"### Success rates ({n} episodes per task, training seeds {seeds}; fixed execution of {cfg['n_exec']})\n\n"
             f"{success_table(fixed, tasks)}\n\n"
             + (f"### Dynamic inference (MoH{{3..30}}, Algorithm 1)\n\n{success_table(dense, tasks)}\n\n"
                if any(r["execution"] == "dynamic" for r in runs) else "")

@@ -41,12 +41,12 @@ class NormalizedPolicy:
         s, H = self.stats, self.horizons[-1]
         x = (torch.as_tensor(obs, dtype=torch.float32) - s["obs_mean"]) / s["obs_std"]
         pred = self.policy.predict(x, noise=noise if self.policy.config.objective == "flow" else None)
-        D = self.policy.config.act_dim
-        origin = (torch.zeros(len(obs), D) if self.origin is None  # actions that are not relative (forces)
-                  else torch.as_tensor(obs[:, self.origin], dtype=torch.float32))  # (B, D)
         mean, std = (s[k] if s[k].dim() == 1 else s[k][:H] for k in ("act_mean", "act_std"))  # pooled or per step
-        fused = decode(pred.fused * std + mean, self.representation) + origin[:, None]
-        per_h = decode(pred.per_horizon * std + mean, self.representation) + origin[:, None, None]
+        fused = decode(pred.fused * std + mean, self.representation)
+        per_h = decode(pred.per_horizon * std + mean, self.representation)
+        if self.origin is not None:  # relative to the agent's position (None: forces, as they are)
+            origin = torch.as_tensor(obs[:, self.origin], dtype=torch.float32)  # (B, D)
+            fused, per_h = fused + origin[:, None], per_h + origin[:, None, None]
         return pred._replace(fused=fused, per_horizon=per_h)
 
 

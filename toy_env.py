@@ -11,7 +11,7 @@ suites, from short to long; `TASKS` mirrors that structure on a table seen from 
                dither, with a precise ending;
 - "fork":      drive up a long common stretch to a junction, then turn to the left or the right
                goal, as a small cue in the observation says: the cue matters only for actions
-               15-20 steps ahead (foresight);
+               about 25 steps ahead (foresight);
 - "push-park": push the block into its goal, then park the agent on a small spot: long and
                multi-stage, with a precise ending.
 
@@ -342,11 +342,10 @@ class ScriptedExpert:
         return np.clip(target / (SIZE / 2) - 1.0, -1.0, 1.0).astype(np.float32)
 
 
-def run_expert(task: str, seed: int) -> tuple[Episode, bool]:
-    """Roll out the scripted expert on the episode `seed`; returns the episode and its success."""
-    env = make(task)
+def roll_out_expert(env, expert, seed: int) -> tuple[Episode, bool]:
+    """Episode `seed` of `env` (a toy or a maze environment) driven by `expert.act(env)`, which
+    reads the env's current state; returns the episode and its success."""
     obs, info = env.reset(seed=seed)
-    expert = ScriptedExpert(task, np.random.default_rng([seed, 7]))
     observations, actions = [], []
     done = False
     while not done:
@@ -355,7 +354,25 @@ def run_expert(task: str, seed: int) -> tuple[Episode, bool]:
         actions.append(action)
         obs, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
-    return Episode(np.stack(observations), np.stack(actions), seed), info["is_success"]
+    return Episode(np.stack(observations), np.stack(actions), seed), bool(info["is_success"])
+
+
+def run_expert(task: str, seed: int) -> tuple[Episode, bool]:
+    """Roll out the scripted expert on the episode `seed`; returns the episode and its success."""
+    return roll_out_expert(make(task), ScriptedExpert(task, np.random.default_rng([seed, 7])), seed)
+
+
+def successful_episodes(run, n_episodes: int, seed: int, task: str) -> list[Episode]:
+    """The first `n_episodes` successes of `run(s)` -> (episode, success) over s = seed, seed + 1, ..."""
+    demos, s = [], seed
+    while len(demos) < n_episodes:
+        if s - seed > 3 * n_episodes + 10:
+            raise RuntimeError(f"the {task} expert failed too often ({len(demos)} of {s - seed} kept)")
+        episode, success = run(s)
+        if success:
+            demos.append(episode)
+        s += 1
+    return demos
 
 
 def collect_demos(task: str, n_episodes: int, seed: int = 0) -> list[Episode]:
@@ -364,15 +381,7 @@ def collect_demos(task: str, n_episodes: int, seed: int = 0) -> list[Episode]:
         raise ValueError(f"task: expected one of {TASKS}, got {task!r}")
     if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 1:
         raise ValueError(f"n_episodes: expected an int >= 1, got {n_episodes!r}")
-    demos, s = [], seed
-    while len(demos) < n_episodes:
-        if s - seed > 3 * n_episodes + 10:
-            raise RuntimeError(f"the {task} expert failed too often ({len(demos)} of {s - seed} kept)")
-        episode, success = run_expert(task, s)
-        if success:
-            demos.append(episode)
-        s += 1
-    return demos
+    return successful_episodes(lambda s: run_expert(task, s), n_episodes, seed, task)
 
 
 def expert_success_rate(task: str, n_episodes: int, seed: int = 0) -> float:
@@ -402,14 +411,9 @@ class ToySuite:
         """What, beyond the config, determines a checkpoint trained on this suite (nothing here)."""
         return {}
 
-    def make(self, task: str, render_mode: str | None = None) -> ToyEnv:
-        return make(task, render_mode)
-
-    def collect_demos(self, task: str, n_episodes: int, seed: int = 0) -> list[Episode]:
-        return collect_demos(task, n_episodes, seed)
-
-    def expert_success_rate(self, task: str, n_episodes: int, seed: int = 0) -> float:
-        return expert_success_rate(task, n_episodes, seed)
+    make = staticmethod(make)
+    collect_demos = staticmethod(collect_demos)
+    expert_success_rate = staticmethod(expert_success_rate)
 
     def expert_path(self, task: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
         """The first frame of episode `seed` and the expert's path on it, in the frame's pixels."""

@@ -45,6 +45,7 @@ gym.register_envs(gymnasium_robotics)
 MAZES = ("PointMaze_UMaze-v3", "PointMaze_Medium-v3", "PointMaze_Large-v3")
 OBS_DIM, ACT_DIM = 6, 2
 KP, KD, NOISE = 10.0, 1.0, 0.1  # D4RL's waypoint controller: force = KP (waypoint - x) - KD v, + noise
+PX = 24  # pixels per maze cell in the pictures drawn here
 
 
 def check_maze_map(maze_map) -> list[list[int]]:
@@ -121,7 +122,7 @@ class MazeEnv:
             return None
         if self.last is None:
             raise gym.error.ResetNeeded("render() called before reset(): there is no scene to draw yet")
-        grid, px = np.array(self.maze.maze_map), 24
+        grid, px = np.array(self.maze.maze_map), PX
         img = np.where(np.kron(grid, np.ones((px, px)))[..., None] == 1, 90, 245).repeat(3, -1).astype(np.uint8)
         yy, xx = np.mgrid[0:img.shape[0], 0:img.shape[1]]
 
@@ -144,23 +145,29 @@ class MazeEnv:
 class WaypointExpert:
     """D4RL maze2d-style: next cell centre on a shortest route, PD force toward it, Gaussian noise."""
 
-    def __init__(self, env: MazeEnv, rng: np.random.Generator, noise: float = NOISE):
-        self.env, self.rng, self.noise = env, rng, noise
-        self.goal_cell = env.cell(env.last["desired_goal"])
-        self.dist = _distances(env.maze.maze_map, self.goal_cell)
+    def __init__(self, rng: np.random.Generator, noise: float = NOISE):
+        self.rng, self.noise = rng, noise
+        self.goal_cell, self.dist = None, {}
 
-    def waypoint(self, xy: np.ndarray) -> np.ndarray:
-        cell = self.env.cell(xy)
+    def route_to(self, env: MazeEnv) -> None:
+        """Breadth-first distances to the goal's cell, recomputed only when the goal moves."""
+        goal_cell = env.cell(env.last["desired_goal"])
+        if goal_cell != self.goal_cell:
+            self.goal_cell, self.dist = goal_cell, _distances(env.maze.maze_map, goal_cell)
+
+    def waypoint(self, env: MazeEnv, xy: np.ndarray) -> np.ndarray:
+        self.route_to(env)
+        cell = env.cell(xy)
         if cell == self.goal_cell:
-            return self.env.last["desired_goal"]
+            return env.last["desired_goal"]
         r, c = cell
         nxt = min(((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)), key=lambda n: self.dist.get(n, np.inf))
-        return self.env.maze.cell_rowcol_to_xy(np.array(nxt))  # the next cell's centre on the route
+        return env.maze.cell_rowcol_to_xy(np.array(nxt))  # the next cell's centre on the route
 
-    def act(self) -> np.ndarray:
-        obs = self.env.last["observation"]
+    def act(self, env: MazeEnv) -> np.ndarray:
+        obs = env.last["observation"]
         xy, v = obs[:2], obs[2:]
-        force = KP * (self.waypoint(xy) - xy) - KD * v + self.rng.normal(0.0, self.noise, 2)
+        force = KP * (self.waypoint(env, xy) - xy) - KD * v + self.rng.normal(0.0, self.noise, 2)
         return np.clip(force, -1.0, 1.0).astype(np.float32)
 
 
@@ -191,27 +198,11 @@ class MazeSuite:
 
     def run_expert(self, seed: int, env: MazeEnv | None = None) -> tuple[toy_env.Episode, bool]:
         env = env or self.make(self.name)
-        obs, info = env.reset(seed=seed)
-        expert = WaypointExpert(env, np.random.default_rng([seed, 7]))
-        observations, actions, done = [], [], False
-        while not done:
-            action = expert.act()
-            observations.append(obs)
-            actions.append(action)
-            obs, _, terminated, truncated, info = env.step(action)
-            done = terminated or truncated
-        return toy_env.Episode(np.stack(observations), np.stack(actions), seed), bool(info["is_success"])
+        return toy_env.roll_out_expert(env, WaypointExpert(np.random.default_rng([seed, 7])), seed)
 
     def collect_demos(self, task: str, n_episodes: int, seed: int = 0) -> list[toy_env.Episode]:
-        env, demos, s = self.make(task), [], seed
-        while len(demos) < n_episodes:
-            if s - seed > 3 * n_episodes + 10:
-                raise RuntimeError(f"the {task} expert failed too often ({len(demos)} of {s - seed} kept)")
-            episode, success = self.run_expert(s, env)
-            if success:
-                demos.append(episode)
-            s += 1
-        return demos
+        env = self.make(task)
+        return toy_env.successful_episodes(lambda s: self.run_expert(s, env), n_episodes, seed, task)
 
     def expert_success_rate(self, task: str, n_episodes: int, seed: int = 0) -> float:
         env = self.make(task)
@@ -222,7 +213,7 @@ class MazeSuite:
         episode, _ = self.run_expert(seed, env)
         env.reset(seed=seed)
         frame = env.render()
-        rows_cols = np.array([env._pixel(xy, 24) for xy in episode.observations[:, :2]])
+        rows_cols = np.array([env._pixel(xy, PX) for xy in episode.observations[:, :2]])
         return frame, rows_cols[:, ::-1]
 
 

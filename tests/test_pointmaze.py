@@ -33,10 +33,11 @@ def test_expert_waypoint_is_the_next_cell_centre_on_the_route_then_the_goal():
     suite = pm.MazeSuite()
     env = suite.make(suite.name)
     env.reset(seed=0)
-    expert = pm.WaypointExpert(env, np.random.default_rng(0))
+    expert = pm.WaypointExpert(np.random.default_rng(0))
+    expert.route_to(env)
     for cell, d in expert.dist.items():
         xy = env.maze.cell_rowcol_to_xy(np.array(cell))
-        wp = expert.waypoint(xy)
+        wp = expert.waypoint(env, xy)
         if d == 0:
             assert np.allclose(wp, env.last["desired_goal"])
         else:
