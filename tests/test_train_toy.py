@@ -194,7 +194,7 @@ def test_quick_overrides_defaults_but_not_explicit_flags():
 
 
 def test_every_study_runs_in_quick_mode_and_writes_its_table(tmp_path):
-    res = tt.main(["--quick", "--study", "all", "--out", str(tmp_path)])
+    res = tt.main(["--quick", "--study", "all", "--episodes-per-task", "2", "--out", str(tmp_path)])
     md = (tmp_path / "results.md").read_text()
     assert set(res["studies"]) == set(tt.studies.STUDIES)
     for name in tt.studies.STUDIES:
