@@ -8,7 +8,7 @@ suites, from short to long; `TASKS` mirrors that structure on a table seen from 
 - "push":      push a block into a goal region: closed-loop contact control;
 - "detour":    reach a goal behind an obstacle that the expert passes left or right at random,
                and stop on it: multimodal demonstrations, where re-deciding every few steps can
-               dither, with a precise ending;
+               dither, with a precise ending (reach's tolerance);
 - "fork":      drive up a long common stretch to a junction, then turn to the left or the right
                goal, as a small cue in the observation says: the cue matters only for actions
                about 25 steps ahead (foresight);
@@ -39,7 +39,7 @@ KP, KD = 100.0, 20.0  # PD gains, as PushT
 MAX_SPEED = 60.0  # the agent's speed limit, cm/s
 SUBSTEPS, DT = 5, 0.02  # 5 physics substeps of 20 ms: one control step is 0.1 s (10 Hz)
 REACH_TOL, STOP_SPEED, GOAL_TOL = 1.5, 2.0, 8.0
-FINE_TOL = 0.75  # reach's tolerance: half of REACH_TOL, a short task that needs precise first actions
+FINE_TOL = 0.75  # reach's and detour's stop tolerance: half of REACH_TOL, a precise ending
 FORK_RISE, FORK_ARM, CUE_SHIFT = 68.0, 35.0, 3.0  # junction above the start; goals beside it; cue (cm)
 FORK_SPEED = 30.0  # the expert's speed on the common stretch (cm/s): the split comes ~25 steps in
 OBS_DIM, ACT_DIM = 10 + len(TASKS), 2
@@ -224,7 +224,7 @@ class ToyEnv(gym.Env):
         if self.task == "reach":
             success = parked(s["goal"], FINE_TOL)
         elif self.task == "detour":
-            success = parked(s["goal"])
+            success = parked(s["goal"], FINE_TOL)
         elif self.task == "fork":  # near the other goal: the wrong branch was taken, the episode ends
             success = np.linalg.norm(s["agent"] - s["goal"]) < 2 * REACH_TOL
             failed = np.linalg.norm(s["agent"] - (2 * s["aux"] - s["goal"])) < FORK_ARM / 3

@@ -74,9 +74,10 @@ def test_fork_entering_the_wrong_branch_ends_the_episode_as_a_failure():
     assert terminated and not truncated and reward == 0.0 and not info["is_success"] and info["failed"]
 
 
+@pytest.mark.parametrize("task", ["reach", "detour"])
 @pytest.mark.parametrize("offset, success", [(0.5, True), (1.0, False)])
-def test_reach_counts_only_a_stop_within_its_fine_tolerance(offset, success):
-    env = te.make("reach")
+def test_reach_and_detour_count_only_a_stop_within_the_fine_tolerance(task, offset, success):
+    env = te.make(task)
     env.reset(seed=0)
     env.agent.position = tuple(env.goal + np.array([offset, 0.0]))
     env.agent.velocity = (0.0, 0.0)
