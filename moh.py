@@ -25,14 +25,18 @@ from torch.nn import functional as F
 # ---------------------------------------------------------------------------------------
 
 
+class NonFiniteError(ValueError):
+    """A tensor holds NaN or inf: bad input, or (inside a training step) diverged weights."""
+
+
 def check_tensor(name: str, x, ndim: int, finite: bool = True) -> Tensor:
-    """Raise ValueError unless `x` is a floating tensor of `ndim` dims (and finite)."""
+    """Raise ValueError unless `x` is a floating tensor of `ndim` dims (NonFiniteError unless finite)."""
     if not isinstance(x, Tensor) or not x.is_floating_point():
         raise ValueError(f"{name}: expected a floating-point torch.Tensor, got {type(x).__name__}")
     if x.dim() != ndim:
         raise ValueError(f"{name}: expected {ndim} dims, got shape {tuple(x.shape)}")
     if finite and not torch.isfinite(x).all():
-        raise ValueError(f"{name}: contains NaN or inf")
+        raise NonFiniteError(f"{name}: contains NaN or inf")
     return x
 
 

@@ -27,7 +27,7 @@ from torch.nn import functional as F
 
 from consensus import disagreement
 from flow import euler_sample, interpolate, sample_tau, target_velocity, time_embedding
-from moh import (GateHead, balance_loss, check_horizons, check_tensor, fuse, gate_softmax,
+from moh import (GateHead, NonFiniteError, balance_loss, check_horizons, check_tensor, fuse, gate_softmax,
                  horizon_mask, implicit_step_weights, per_horizon_loss, uniform_alpha)
 
 PACKED_MIN_BATCH = 8  # "auto" runs the padded path below this batch size (see README, Performance)
@@ -221,7 +221,7 @@ class MoHPolicy(nn.Module):
             c, kv = block.context(c)
             kvs.append(kv)
         if not all(torch.isfinite(t).all() for kv in kvs for t in kv):
-            raise ValueError(f"obs: its encoding contains NaN or inf (max |obs| = {obs.abs().max().item():.3g}); "
+            raise NonFiniteError(f"obs: its encoding contains NaN or inf (max |obs| = {obs.abs().max().item():.3g}); "
                              "expected normalized observations")
         return kvs
 

@@ -26,6 +26,7 @@ import distributed
 import toy_env
 from checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from flow import sample_tau
+from moh import NonFiniteError
 from policy import MoHPolicy, PolicyConfig
 
 
@@ -87,9 +88,7 @@ def train_policy(pcfg: PolicyConfig, obs: Tensor, chunks: Tensor, cfg, seed: int
             flow["tau"] = sample_tau(cfg.batch_size, gen)[rows]
         try:
             loss, terms = model(obs[idx[rows]], chunks[idx[rows], :H], **flow)
-        except ValueError as e:  # the inputs are finite, normalized data: a non-finite inside is divergence
-            if "NaN or inf" not in str(e):
-                raise
+        except NonFiniteError:  # the inputs are finite, normalized data: a non-finite inside is divergence
             loss = torch.tensor(float("nan"))
         if not torch.isfinite(loss):
             raise FloatingPointError(f"{name}: loss became non-finite at step {step} (the weights diverged); "

@@ -12,7 +12,7 @@ import toy_env
 import training
 from data import build_dataset
 from flow import euler_sample
-from moh import balance_loss, per_horizon_loss
+from moh import NonFiniteError, balance_loss, per_horizon_loss
 from policy import MoHPolicy, PolicyConfig
 
 HS = (2, 4)
@@ -43,8 +43,16 @@ def test_obs_and_actions_of_different_batch_sizes_are_refused():
 
 
 def test_a_huge_observation_is_reported_as_obs_not_as_the_gate_logits():
-    with pytest.raises(ValueError, match=r"^obs: its encoding contains NaN or inf \(max \|obs\| = 1e\+30\)"):
+    with pytest.raises(NonFiniteError, match=r"^obs: its encoding contains NaN or inf \(max \|obs\| = 1e\+30\)"):
         policy().predict(torch.full((1, 3), 1e30))
+
+
+def test_only_non_finite_values_raise_the_error_a_trainer_reads_as_divergence():
+    with pytest.raises(NonFiniteError, match="^obs: contains NaN or inf"):
+        policy().predict(torch.full((1, 3), float("nan")))
+    with pytest.raises(ValueError, match="obs: expected 2 dims") as shape_error:
+        policy().predict(torch.zeros(3))
+    assert not isinstance(shape_error.value, NonFiniteError) and issubclass(NonFiniteError, ValueError)
 
 
 def test_regression_predict_refuses_noise_it_would_ignore():
