@@ -188,20 +188,17 @@ def parse_config(argv: list[str] | None = None) -> Config:
 # ---------------------------------------------------------------------------------------
 
 
-def evaluate_one(trainer: Trainer, name: str, seed: int, execution: str, r: float | None) -> tuple:
-    """One (trained) policy, one execution setting, every task: (run record, gate weights, seconds)."""
+def evaluate_task(trainer: Trainer, name: str, seed: int, r: float | None, task: str) -> tuple:
+    """One (trained) policy on one task, fixed execution (r None) or Algorithm 1 with ratio r:
+    (Rollouts, seconds). Tasks are independent (each draws its own noise from `seed`), so a
+    setting's tasks can run in different workers."""
     t0, cfg = time.perf_counter(), trainer.cfg
-    suite = trainer.suite
-    policy = NormalizedPolicy(trainer.get(name, seed)[0], trainer.stats, cfg.representation, suite.origin)
+    policy = NormalizedPolicy(trainer.get(name, seed)[0], trainer.stats, cfg.representation, trainer.suite.origin)
     dyn = None if r is None else {"r": r, "n": cfg.dynamic_n, "m": cfg.dynamic_m}
-    n_exec = cfg.n_exec if r is None else cfg.dynamic_n
     eval_seeds = list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task))
-    results = {t: evaluate(policy, t, eval_seeds, n_exec=n_exec, dynamic=dyn, noise_seed=seed, make_env=suite.make)
-               for t in suite.tasks}
-    label = name if r is None else f"{name} dynamic r={r}"
-    alphas = {t: res.alpha_mean.round(5).tolist() for t, res in results.items()}
-    record = run_record(label, cfg.objective, policy.horizons, execution, n_exec, r, seed, results)
-    return record, alphas, time.perf_counter() - t0
+    rollouts = evaluate(policy, task, eval_seeds, n_exec=cfg.n_exec if r is None else cfg.dynamic_n, dynamic=dyn,
+                        noise_seed=seed, make_env=trainer.suite.make)
+    return rollouts, time.perf_counter() - t0
 
 
 def main(argv: list[str] | None = None, suite=toy_env.TOY) -> dict:
@@ -245,27 +242,40 @@ def main(argv: list[str] | None = None, suite=toy_env.TOY) -> dict:
         expert = {t: suite.expert_success_rate(t, cfg.episodes_per_task, cfg.eval_seed) for t in tasks}
     log("expert", **{f"success/{t}": v for t, v in expert.items()})
 
-    # -- training (workers, or every rank together under torchrun), then evaluation on rank 0 --
+    # -- training, and each policy's evaluation (every task, fixed execution, and Algorithm 1 for
+    # the dense MoH) as soon as it is trained: `--jobs` workers, or every rank under torchrun --
     names = [(name, seed) for seed in cfg.seeds for name in cfg.policies]
     n_cached = sum(checkpoint_path(name, cfg, seed).exists() for name, seed in names)
-    with phases("training"):
-        trained = trainer.pretrain([(name, seed, None) for name, seed in names])
+    settings = {(name, seed): [None] + (list(cfg.dynamic_r) if name == studies.DENSE else []) for name, seed in names}
+    after = {key: [(evaluate_task, (*key, r, t)) for r in rs for t in tasks] if world.main else []
+             for key, rs in settings.items()}
+    t0 = time.perf_counter()
+    trained, done, t_trained = trainer.pipeline([(name, seed, None) for name, seed in names], after)
+    # "training": until the last policy was trained; "evaluation": what evaluation took beyond it.
+    phases.seconds.update(training=t_trained, evaluation=time.perf_counter() - t0 - t_trained)
     phases.seconds.update({f"train {name} seed {seed}": el for (name, seed), el in trained.items()})
     if not world.main:
         distributed.close(world)
         return {}
-    settings = [(name, seed, "fixed", None) for name, seed in names]
-    settings += [(studies.DENSE, seed, "dynamic", r) for seed in cfg.seeds for r in cfg.dynamic_r
-                 if studies.DENSE in cfg.policies]
+    done, by_setting = iter(done), {}
+    for (name, seed), rs in settings.items():
+        for r in rs:
+            by_setting[name, seed, r] = [next(done) for _ in tasks]  # (Rollouts, seconds) per task
     runs, alphas = [], {}
-    with phases("evaluation"):
-        for (name, seed, execution, r), (record, alpha, el) in zip(settings, trainer.map(evaluate_one, settings)):
-            runs.append(record)
-            phases.seconds[f"evaluate {record['name']} seed {seed}"] = el
-            if execution == "fixed" and len(SPECS[name]["horizons"]) > 1 and seed == cfg.seeds[0]:
-                alphas[name] = alpha
-            log("eval", run=record["name"], seed=seed, avg_success=record["avg_success"],
-                throughput=record["throughput"], eval_s=el)
+    order = [(name, seed, None) for name, seed in names]
+    order += [(studies.DENSE, seed, r) for seed in cfg.seeds for r in cfg.dynamic_r if studies.DENSE in cfg.policies]
+    for name, seed, r in order:  # fixed execution first, then dynamic inference
+        results = {t: rollouts for t, (rollouts, _) in zip(tasks, by_setting[name, seed, r])}
+        el = sum(seconds for _, seconds in by_setting[name, seed, r])
+        execution, n_exec = ("fixed", cfg.n_exec) if r is None else ("dynamic", cfg.dynamic_n)
+        record = run_record(name if r is None else f"{name} dynamic r={r}", cfg.objective, SPECS[name]["horizons"],
+                            execution, n_exec, r, seed, results)
+        runs.append(record)
+        phases.seconds[f"evaluate {record['name']} seed {seed}"] = el
+        if r is None and len(SPECS[name]["horizons"]) > 1 and seed == cfg.seeds[0]:
+            alphas[name] = {t: res.alpha_mean.round(5).tolist() for t, res in results.items()}
+        log("eval", run=record["name"], seed=seed, avg_success=record["avg_success"],
+            throughput=record["throughput"], eval_s=el)
 
     film_of = next(n for n in [studies.DENSE, *cfg.policies] if n in cfg.policies)  # the rollout GIF's policy
     with phases("film"):

@@ -16,6 +16,7 @@ import dataclasses
 import math
 import multiprocessing
 import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -178,13 +179,62 @@ class Trainer:
         with multiprocessing.get_context("spawn").Pool(self.cfg.jobs) as pool:
             yield from pool.imap(_in_worker, [(fn, worker, job) for job in jobs])
 
+    def pipeline(self, jobs: list[tuple[str, int, str | None]], after: dict[tuple[str, int], list[tuple]]
+                 ) -> tuple[dict[tuple[str, int], float], list, float]:
+        """`pretrain(jobs)`, and each follow-up (fn, args) of after[(name, seed)] run as
+        fn(trainer, *args) as soon as that policy is trained, in the same pool of `cfg.jobs`
+        workers: the evaluations of the short policies overlap the training of the long ones.
+        Returns the training seconds of each (name, seed), the follow-ups' results in the order
+        of `after` and its lists, and the seconds until the last policy was trained. With one
+        job, or under torchrun, it trains everything first and then runs the follow-ups here."""
+        t0 = time.perf_counter()
+        order = [(key, i) for key, follow in after.items() for i in range(len(follow))]
+        if self.cfg.jobs < 2 or self.world.size > 1:
+            seconds = self.pretrain(jobs)
+            t_trained = time.perf_counter() - t0
+            return seconds, [after[key][i][0](self, *after[key][i][1]) for key, i in order], t_trained
+        todo = self._untrained(jobs)
+        worker = dataclasses.replace(self, world=distributed.World())
+        seconds, results, t_trained = {}, {}, 0.0
+        untrained = {(name, seed) for name, seed, _ in todo}
+        with ProcessPoolExecutor(self.cfg.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            pending = {pool.submit(_in_worker, (_train_one, worker, job)): None for job in todo}
+
+            def release(key):
+                for i, (fn, args) in enumerate(after.get(key, [])):
+                    pending[pool.submit(_in_worker, (fn, worker, args))] = (key, i)
+
+            for key in after:
+                if key not in untrained:
+                    release(key)
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    tag = pending.pop(future)
+                    if tag is not None:
+                        results[tag] = future.result()
+                        continue
+                    name, seed, el = future.result()
+                    seconds[name, seed] = el
+                    untrained.discard((name, seed))
+                    self.log("pretrain", run=name, seed=seed, train_s=el, done=f"{len(seconds)}/{len(todo)}",
+                             elapsed_s=time.perf_counter() - t0)
+                    if not untrained:
+                        t_trained = time.perf_counter() - t0
+                    release((name, seed))
+        return seconds, [results[tag] for tag in order], t_trained
+
+    def _untrained(self, jobs: list[tuple[str, int, str | None]]) -> list[tuple[str, int, str | None]]:
+        """The jobs that have no checkpoint yet, longest first (token count ~ training cost)."""
+        todo = [(name, seed, objective) for name, seed, objective in jobs
+                if not checkpoint_path(name, for_objective(self.cfg, objective), seed).exists()]
+        return sorted(todo, key=lambda j: -sum(self.spec(j[0])["horizons"]))
+
     def pretrain(self, jobs: list[tuple[str, int, str | None]]) -> dict[tuple[str, int], float]:
         """Train the (name, seed, objective) policies that have no checkpoint yet, longest first,
         `cfg.jobs` at a time (see `map`; here, one after the other, with one job or under
         torchrun); `get` then loads them. Returns the training seconds of each (name, seed)."""
-        todo = [(name, seed, objective) for name, seed, objective in jobs
-                if not checkpoint_path(name, for_objective(self.cfg, objective), seed).exists()]
-        todo.sort(key=lambda j: -sum(self.spec(j[0])["horizons"]))  # token count ~ training cost
+        todo = self._untrained(jobs)
         t0, seconds = time.perf_counter(), {}
         for i, (name, seed, el) in enumerate(self.map(_train_one, todo)):
             seconds[name, seed] = el
