@@ -1,0 +1,199 @@
+"""Benchmark: where MoH's batch-1 latency goes, and what the levers not taken would give.
+
+Not part of the reading order: a companion of `bench_moh.py` for one question, whether the
+batch-1 latency of MoH {3, ..., 30} can come within 1.2x of the single horizon H = 30 on a CPU.
+Every variant is timed interleaved with its baseline, as in `bench_moh.py`, and each ratio is a
+median over rounds. It measures, at batch 1 and one torch thread:
+
+- whole predictions (flow: 10 Euler steps; regression: one pass), eager as `policy.py` runs them,
+  and with `MoHPolicy.mix` compiled by `torch.compile` (its compile time is the first call's);
+- the transformer alone (`MoHPolicy.hidden`, the padded path, one Euler step), eager and
+  compiled whole (fullgraph): what the extra copies cost once per-operation overhead is fused away;
+- one attention call over the ten copies (30 queries, 32 keys, a key mask) against one copy;
+- "pad for attention": the pad-free path with its per-copy attention calls replaced by one
+  padded call (scatter to the (N, H) grid, attend, gather back), for prediction and training.
+
+    python benchmarks/latency_levers.py           # about a minute and a half on 2 cores
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+# A fresh compile cache (removed at exit), so that the compile times printed are a first run's.
+_CACHE = tempfile.TemporaryDirectory(prefix="latency_levers_")
+os.environ["TORCHINDUCTOR_CACHE_DIR"] = _CACHE.name
+
+import torch  # noqa: E402
+from torch.nn import functional as F  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import bench_moh as bm  # noqa: E402  (puts the repository root on sys.path)
+
+import toy_env  # noqa: E402
+
+
+def ratio(times: dict[str, list[float]], a: str, b: str) -> float:
+    return bm.median_iqr([x / y for x, y in zip(times[a], times[b])])[0]
+
+
+def max_diff(xs, ys) -> float:
+    return max((x - y).abs().max().item() for x, y in zip(xs, ys))
+
+
+def padded_attention(block, a, kv, grid, key_mask):
+    """`Block.packed` with one attention call: the packed tokens' q, k, v scattered to the
+    (B*N, H) padded grid, attended under the key mask (N, C+H), gathered back."""
+    q, k, v = block._qkv(a)
+    B, heads, _, d = q.shape
+    N, H = key_mask.shape[0], key_mask.shape[1] - kv[0].shape[2]
+
+    def pad(t):
+        z = t.new_zeros(B, heads, N * H, d).index_copy(2, grid, t)
+        return z.view(B, heads, N, H, d).transpose(1, 2).reshape(B * N, heads, H, d)
+
+    ck, cv = (c.repeat_interleave(N, dim=0) for c in kv)
+    y = F.scaled_dot_product_attention(pad(q), torch.cat([ck, pad(k)], 2), torch.cat([cv, pad(v)], 2),
+                                       attn_mask=key_mask.repeat(B, 1)[:, None, None, :])
+    y = y.view(B, N, heads, H, d).transpose(1, 2).reshape(B, heads, N * H, d).index_select(2, grid)
+    return block._finish(a, y)
+
+
+def with_padded_attention(policy):
+    """Patch `policy`'s blocks to run `padded_attention` on the pad-free path."""
+    C = policy.config.context_tokens
+    key_mask = torch.cat([torch.ones(len(policy.horizons), C, dtype=torch.bool), policy.mask], dim=1)
+    for block in policy.blocks:
+        block.packed = (lambda a, kv, horizons, block=block:
+                        padded_attention(block, a, kv, policy.grid_index, key_mask))
+    return policy
+
+
+def predictor(policy, batch: int = 1):
+    obs = torch.randn(batch, toy_env.OBS_DIM, generator=torch.Generator().manual_seed(2))
+    return lambda: policy.predict(obs, generator=torch.Generator().manual_seed(0))
+
+
+def trainer(policy, batch: int = 64):
+    policy.train()
+    opt = torch.optim.AdamW(policy.parameters(), lr=1e-3)
+    gen = torch.Generator().manual_seed(0)
+    obs = torch.randn(batch, toy_env.OBS_DIM, generator=gen)
+    actions = torch.randn(batch, policy.horizons[-1], toy_env.ACT_DIM, generator=gen)
+
+    def step():
+        loss, _ = policy.loss(obs, actions, generator=gen)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+    return step
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description="MoH batch-1 latency: where it goes, levers not taken")
+    parser.add_argument("--rounds", type=int, default=9, help="interleaved rounds per comparison")
+    args = parser.parse_args(argv)
+    if args.rounds < 1:
+        parser.error("--rounds must be >= 1")
+    torch.set_num_threads(1)
+    R, res, rows = args.rounds, {}, []
+
+    # 1. Whole predictions, eager and with mix() compiled.
+    for objective, inner in (("flow", 5), ("regression", 20)):
+        fns, compile_s, diffs = {}, {}, []
+        for name, hs in (("single", bm.SINGLE), ("moh", bm.MOH10)):
+            eager = bm.make_policy(hs, objective).eval()
+            compiled = bm.make_policy(hs, objective).eval()
+            compiled.mix = torch.compile(compiled.mix, dynamic=False)
+            fns[f"{name} eager"], fns[f"{name} compiled"] = predictor(eager), predictor(compiled)
+            t0 = time.perf_counter()
+            out = fns[f"{name} compiled"]()
+            compile_s[name] = time.perf_counter() - t0
+            diffs.append(max_diff(fns[f"{name} eager"](), out))
+        t = bm.interleaved_ms(fns, R, inner)
+        for mode in ("eager", "compiled"):
+            r = ratio(t, f"moh {mode}", f"single {mode}")
+            res[f"{objective}_{mode}_ratio"] = r
+            rows.append((f"B=1 {objective} prediction, {mode}" + (" (`mix` compiled)" if mode == "compiled" else ""),
+                         f"{bm.median_iqr(t[f'single {mode}'])[0]:.2f} ms", f"{bm.median_iqr(t[f'moh {mode}'])[0]:.2f} ms",
+                         f"{r:.2f}x"))
+        res[f"{objective}_budget_ms"] = 0.2 * bm.median_iqr(t["single eager"])[0]
+        print(f"{objective}: compile + first call {compile_s['single']:.1f} s (H=30), {compile_s['moh']:.1f} s "
+              f"(MoH{{3..30}}); compiled vs eager max |diff| {max(diffs):.1e}", flush=True)
+
+    # 2. The transformer alone, one Euler step, eager and compiled whole.
+    fns = {}
+    with torch.no_grad():
+        for name, hs in (("single", bm.SINGLE), ("moh", bm.MOH10)):
+            p = bm.make_policy(hs, "flow", execution="padded").eval()
+            kvs = p.encode(torch.randn(1, toy_env.OBS_DIM))
+            padded = p.padded_context(kvs)
+            tokens = p.flow_tokens(torch.randn(1, 30, toy_env.ACT_DIM), torch.full((1,), 0.5))
+            core = torch.compile(lambda kvs, tokens, padded, p=p: p.hidden(kvs, tokens, "padded", padded),
+                                 fullgraph=True, dynamic=False)
+            core(kvs, tokens, padded)
+            fns[f"{name} eager"] = lambda p=p, kvs=kvs, tokens=tokens, padded=padded: p.hidden(kvs, tokens, "padded", padded)
+            fns[f"{name} compiled"] = lambda core=core, kvs=kvs, tokens=tokens, padded=padded: core(kvs, tokens, padded)
+        t = bm.interleaved_ms(fns, R, inner=50)
+    for mode in ("eager", "compiled"):
+        s, m = (1000 * bm.median_iqr(t[f"{n} {mode}"])[0] for n in ("single", "moh"))
+        res[f"core_extra_us_{mode}"] = m - s
+        rows.append((f"transformer, one Euler step, {mode}", f"{s:.0f} µs", f"{m:.0f} µs (+{m - s:.0f})",
+                     f"{ratio(t, f'moh {mode}', f'single {mode}'):.2f}x"))
+
+    # 3. One attention call: ten masked copies against one.
+    N, H, C, heads, d = len(bm.MOH10), 30, 2, 4, 8
+    g = torch.Generator().manual_seed(3)
+    q, k, v = (torch.randn(N, heads, n, d, generator=g) for n in (H, C + H, C + H))
+    mask = torch.cat([torch.ones(N, C, dtype=torch.bool),
+                      torch.arange(H)[None] < torch.tensor(bm.MOH10)[:, None]], 1)[:, None, None, :]
+    t = bm.interleaved_ms({"single": lambda: F.scaled_dot_product_attention(q[-1:], k[-1:], v[-1:]),
+                           "moh": lambda: F.scaled_dot_product_attention(q, k, v, attn_mask=mask)}, R, inner=200)
+    s, m = (1000 * bm.median_iqr(t[n])[0] for n in ("single", "moh"))
+    res["attention_extra_us"] = m - s
+    rows.append(("one attention call", f"{s:.0f} µs", f"{m:.0f} µs (+{m - s:.0f})", f"{ratio(t, 'moh', 'single'):.2f}x"))
+
+    # 4. Pad for attention: prediction at batch 1 and training at batch 64.
+    plain, patched = bm.make_policy(bm.MOH10, execution="packed"), with_padded_attention(
+        bm.make_policy(bm.MOH10, execution="packed"))
+    obs, noise = torch.randn(16, toy_env.OBS_DIM, generator=g), torch.randn(16, H, toy_env.ACT_DIM, generator=g)
+    diff = max_diff(plain.predict(obs, noise=noise), patched.predict(obs, noise=noise))
+    t = bm.interleaved_ms({"single": predictor(bm.make_policy(bm.SINGLE)),
+                           "padded": predictor(bm.make_policy(bm.MOH10, execution="padded")),
+                           "pad-free": predictor(plain), "patched": predictor(patched)}, R, inner=5)
+    rows.append(("B=1 flow prediction: padded / pad-free / pad-free with one padded attention call",
+                 f"{bm.median_iqr(t['single'])[0]:.2f} ms",
+                 " / ".join(f"{bm.median_iqr(t[n])[0]:.2f}" for n in ("padded", "pad-free", "patched")) + " ms",
+                 " / ".join(f"{ratio(t, n, 'single'):.2f}x" for n in ("padded", "pad-free", "patched"))))
+    fns = {"single": trainer(bm.make_policy(bm.SINGLE, execution="packed"))}
+    for tag, hs in (("{10,20,30}", bm.MOH3), ("{3..30}", bm.MOH10)):
+        fns[f"{tag} pad-free"] = trainer(bm.make_policy(hs, execution="packed"))
+        fns[f"{tag} patched"] = trainer(with_padded_attention(bm.make_policy(hs, execution="packed")))
+    t = bm.interleaved_ms(fns, max(3, R // 2), inner=3)
+    for tag in ("{10,20,30}", "{3..30}"):
+        rows.append((f"optimizer step (batch 64) MoH{tag}: pad-free / with one padded attention call",
+                     f"{bm.median_iqr(t['single'])[0]:.1f} ms",
+                     f"{bm.median_iqr(t[f'{tag} pad-free'])[0]:.1f} / {bm.median_iqr(t[f'{tag} patched'])[0]:.1f} ms",
+                     f"{ratio(t, f'{tag} pad-free', 'single'):.2f}x / {ratio(t, f'{tag} patched', 'single'):.2f}x"))
+
+    print(f"\n| measurement (one torch thread, median of {R} interleaved rounds) | H=30 | MoH{{3..30}} | ratio |")
+    print("| --- | --- | --- | --- |")
+    for row in rows:
+        print("| " + " | ".join(row) + " |")
+    print(f"\nbudget at 1.2x: {res['flow_budget_ms']:.2f} ms of extra time per flow prediction, "
+          f"{100 * res['flow_budget_ms']:.0f} µs per Euler step; the transformer's extra per Euler step is "
+          f"{res['core_extra_us_eager']:.0f} µs eager, {res['core_extra_us_compiled']:.0f} µs compiled, "
+          f"of which attention {2 * res['attention_extra_us']:.0f} µs (two blocks); "
+          f"pad-for-attention vs pad-free max |diff| {diff:.1e}")
+    return res
+
+
+if __name__ == "__main__":
+    main()
