@@ -280,7 +280,8 @@ def main(argv: list[str] | None = None, suite=toy_env.TOY) -> dict:
     film_of = next(n for n in [studies.DENSE, *cfg.policies] if n in cfg.policies)  # the rollout GIF's policy
     with phases("film"):
         film_policy = NormalizedPolicy(trainer.get(film_of, cfg.seeds[0])[0], stats, cfg.representation, suite.origin)
-        films = {t: record_episode(film_policy, t, cfg.eval_seed, cfg.n_exec, cfg.seeds[0], make_env=suite.make)
+        every = 12 if cfg.quick else 3  # the smoke run films a frame every 12 steps: a quarter of the frames
+        films = {t: record_episode(film_policy, t, cfg.eval_seed, cfg.n_exec, cfg.seeds[0], every, suite.make)
                  for t in tasks}
 
     # -- report: one set of files, replaced together --
