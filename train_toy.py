@@ -109,6 +109,8 @@ class Config:
     sums split differently), not on --jobs; 1 keeps a busy core from stalling the run."""
     jobs: int = 2
     """Processes that train, then evaluate, policies at a time (spawned workers)."""
+    film_every: int = 3
+    """The rollout GIF keeps one frame every this many control steps (and the last)."""
     representation: str = "positions"
     """Chunk targets: "positions" (relative to the chunk's start) or "increments" (per step; data.py)."""
     per_index_norm: bool = False
@@ -122,7 +124,7 @@ class Config:
     def __post_init__(self):
         check_at_least(self, {name: 1 for name in ("demos_per_task", "episodes_per_task", "width", "depth", "heads",
                                                     "context_tokens", "train_steps", "batch_size", "n_exec",
-                                                    "dynamic_n", "dynamic_m", "threads", "jobs")})
+                                                    "dynamic_n", "dynamic_m", "threads", "jobs", "film_every")})
         check_at_least(self, {"eval_seed": 0, "warmup_steps": 0, "weight_decay": 0})
         check_at_least(self, {"lr": 0, "min_lr": 0, "grad_clip": 0}, strictly=True)
         if self.min_lr > self.lr:
@@ -166,7 +168,7 @@ class Config:
 
 
 QUICK = dict(demos_per_task=3, episodes_per_task=3, width=16, depth=1, heads=2, train_steps=12,
-             batch_size=16, warmup_steps=2, dynamic_r=[1.0, 1.4])
+             batch_size=16, warmup_steps=2, dynamic_r=[1.0, 1.4], film_every=12)
 
 
 def parse_config(argv: list[str] | None = None) -> Config:
@@ -246,9 +248,11 @@ def main(argv: list[str] | None = None, suite=toy_env.TOY) -> dict:
     # the dense MoH) as soon as it is trained: `--jobs` workers, or every rank under torchrun --
     names = [(name, seed) for seed in cfg.seeds for name in cfg.policies]
     n_cached = sum(checkpoint_path(name, cfg, seed).exists() for name, seed in names)
-    settings = {(name, seed): [None] + (list(cfg.dynamic_r) if name == studies.DENSE else []) for name, seed in names}
-    after = {key: [(evaluate_task, (*key, r, t)) for r in rs for t in tasks] if world.main else []
-             for key, rs in settings.items()}
+    order = [(name, seed, None) for name, seed in names]  # fixed execution first, then dynamic inference
+    order += [(studies.DENSE, seed, r) for seed in cfg.seeds for r in cfg.dynamic_r if studies.DENSE in cfg.policies]
+    after = {key: [] for key in names}
+    for name, seed, r in order if world.main else []:
+        after[name, seed] += [(evaluate_task, (name, seed, r, t)) for t in tasks]
     t0 = time.perf_counter()
     trained, done, t_trained = trainer.pipeline([(name, seed, None) for name, seed in names], after)
     # "training": until the last policy was trained; "evaluation": what evaluation took beyond it.
@@ -257,16 +261,10 @@ def main(argv: list[str] | None = None, suite=toy_env.TOY) -> dict:
     if not world.main:
         distributed.close(world)
         return {}
-    done, by_setting = iter(done), {}
-    for (name, seed), rs in settings.items():
-        for r in rs:
-            by_setting[name, seed, r] = [next(done) for _ in tasks]  # (Rollouts, seconds) per task
     runs, alphas = [], {}
-    order = [(name, seed, None) for name, seed in names]
-    order += [(studies.DENSE, seed, r) for seed in cfg.seeds for r in cfg.dynamic_r if studies.DENSE in cfg.policies]
-    for name, seed, r in order:  # fixed execution first, then dynamic inference
-        results = {t: rollouts for t, (rollouts, _) in zip(tasks, by_setting[name, seed, r])}
-        el = sum(seconds for _, seconds in by_setting[name, seed, r])
+    for name, seed, r in order:
+        results = {t: done[name, seed, r, t][0] for t in tasks}  # each follow-up gave (Rollouts, seconds)
+        el = sum(done[name, seed, r, t][1] for t in tasks)
         execution, n_exec = ("fixed", cfg.n_exec) if r is None else ("dynamic", cfg.dynamic_n)
         record = run_record(name if r is None else f"{name} dynamic r={r}", cfg.objective, SPECS[name]["horizons"],
                             execution, n_exec, r, seed, results)
@@ -280,8 +278,7 @@ def main(argv: list[str] | None = None, suite=toy_env.TOY) -> dict:
     film_of = next(n for n in [studies.DENSE, *cfg.policies] if n in cfg.policies)  # the rollout GIF's policy
     with phases("film"):
         film_policy = NormalizedPolicy(trainer.get(film_of, cfg.seeds[0])[0], stats, cfg.representation, suite.origin)
-        every = 12 if cfg.quick else 3  # the smoke run films a frame every 12 steps: a quarter of the frames
-        films = {t: record_episode(film_policy, t, cfg.eval_seed, cfg.n_exec, cfg.seeds[0], every, suite.make)
+        films = {t: record_episode(film_policy, t, cfg.eval_seed, cfg.n_exec, cfg.seeds[0], cfg.film_every, suite.make)
                  for t in tasks}
 
     # -- report: one set of files, replaced together --

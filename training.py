@@ -166,43 +166,37 @@ class Trainer:
         self.world.barrier()
         return policy, False
 
-    def map(self, fn, jobs: list[tuple]):
-        """fn(trainer, *job) for every job, in order: cfg.jobs at a time in spawned worker
-        processes of cfg.threads torch threads each, or here when cfg.jobs is 1 or there is one
-        job. `fn` must be a module-level function (it is pickled by name); a worker gets a copy
-        of the trainer as a world of one, so only the main process of a single-process run uses
-        workers."""
-        if self.cfg.jobs < 2 or len(jobs) < 2 or self.world.size > 1:
-            yield from (fn(self, *job) for job in jobs)
-            return
-        worker = dataclasses.replace(self, world=distributed.World())
-        with multiprocessing.get_context("spawn").Pool(self.cfg.jobs) as pool:
-            yield from pool.imap(_in_worker, [(fn, worker, job) for job in jobs])
-
     def pipeline(self, jobs: list[tuple[str, int, str | None]], after: dict[tuple[str, int], list[tuple]]
-                 ) -> tuple[dict[tuple[str, int], float], list, float]:
-        """`pretrain(jobs)`, and each follow-up (fn, args) of after[(name, seed)] run as
-        fn(trainer, *args) as soon as that policy is trained, in the same pool of `cfg.jobs`
-        workers: the evaluations of the short policies overlap the training of the long ones.
-        Returns the training seconds of each (name, seed), the follow-ups' results in the order
-        of `after` and its lists, and the seconds until the last policy was trained. With one
-        job, or under torchrun, it trains everything first and then runs the follow-ups here."""
-        t0 = time.perf_counter()
-        order = [(key, i) for key, follow in after.items() for i in range(len(follow))]
+                 ) -> tuple[dict[tuple[str, int], float], dict[tuple, object], float]:
+        """Train the (name, seed, objective) policies that have no checkpoint yet, longest first,
+        and run each follow-up (fn, args) of after[(name, seed)] as fn(trainer, *args) as soon as
+        that policy is trained: `cfg.jobs` at a time in spawned worker processes of `cfg.threads`
+        torch threads each, so the evaluations of the short policies overlap the training of the
+        long ones; one after the other here with one job or under torchrun. `fn` must be a
+        module-level function (it is pickled by name); a worker gets a copy of the trainer as a
+        world of one. Returns the training seconds of each (name, seed), the follow-ups' results
+        by their args (which must be distinct), and the seconds until the last policy was trained."""
+        t0, todo, seconds, results, t_trained = time.perf_counter(), self._untrained(jobs), {}, {}, 0.0
+
+        def trained(name, seed, el):
+            seconds[name, seed] = el
+            self.log("pretrain", run=name, seed=seed, train_s=el, done=f"{len(seconds)}/{len(todo)}",
+                     elapsed_s=time.perf_counter() - t0)
+
         if self.cfg.jobs < 2 or self.world.size > 1:
-            seconds = self.pretrain(jobs)
+            for job in todo:
+                trained(*_train_one(self, *job))
             t_trained = time.perf_counter() - t0
-            return seconds, [after[key][i][0](self, *after[key][i][1]) for key, i in order], t_trained
-        todo = self._untrained(jobs)
+            results = {args: fn(self, *args) for follow in after.values() for fn, args in follow}
+            return seconds, results, t_trained
         worker = dataclasses.replace(self, world=distributed.World())
-        seconds, results, t_trained = {}, {}, 0.0
         untrained = {(name, seed) for name, seed, _ in todo}
         with ProcessPoolExecutor(self.cfg.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
             pending = {pool.submit(_in_worker, (_train_one, worker, job)): None for job in todo}
 
             def release(key):
-                for i, (fn, args) in enumerate(after.get(key, [])):
-                    pending[pool.submit(_in_worker, (fn, worker, args))] = (key, i)
+                for fn, args in after.get(key, []):
+                    pending[pool.submit(_in_worker, (fn, worker, args))] = args
 
             for key in after:
                 if key not in untrained:
@@ -210,19 +204,17 @@ class Trainer:
             while pending:
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for future in done:
-                    tag = pending.pop(future)
-                    if tag is not None:
-                        results[tag] = future.result()
+                    args = pending.pop(future)
+                    if args is not None:
+                        results[args] = future.result()
                         continue
                     name, seed, el = future.result()
-                    seconds[name, seed] = el
+                    trained(name, seed, el)
                     untrained.discard((name, seed))
-                    self.log("pretrain", run=name, seed=seed, train_s=el, done=f"{len(seconds)}/{len(todo)}",
-                             elapsed_s=time.perf_counter() - t0)
                     if not untrained:
                         t_trained = time.perf_counter() - t0
                     release((name, seed))
-        return seconds, [results[tag] for tag in order], t_trained
+        return seconds, results, t_trained
 
     def _untrained(self, jobs: list[tuple[str, int, str | None]]) -> list[tuple[str, int, str | None]]:
         """The jobs that have no checkpoint yet, longest first (token count ~ training cost)."""
@@ -231,16 +223,9 @@ class Trainer:
         return sorted(todo, key=lambda j: -sum(self.spec(j[0])["horizons"]))
 
     def pretrain(self, jobs: list[tuple[str, int, str | None]]) -> dict[tuple[str, int], float]:
-        """Train the (name, seed, objective) policies that have no checkpoint yet, longest first,
-        `cfg.jobs` at a time (see `map`; here, one after the other, with one job or under
-        torchrun); `get` then loads them. Returns the training seconds of each (name, seed)."""
-        todo = self._untrained(jobs)
-        t0, seconds = time.perf_counter(), {}
-        for i, (name, seed, el) in enumerate(self.map(_train_one, todo)):
-            seconds[name, seed] = el
-            self.log("pretrain", run=name, seed=seed, train_s=el, done=f"{i + 1}/{len(todo)}",
-                     elapsed_s=time.perf_counter() - t0)
-        return seconds
+        """`pipeline` without follow-ups: train what has no checkpoint yet (`get` then loads it);
+        returns the training seconds of each (name, seed)."""
+        return self.pipeline(jobs, {})[0]
 
 
 def _in_worker(job):

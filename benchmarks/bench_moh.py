@@ -62,11 +62,16 @@ def make_policy(horizons, objective="flow", execution="auto") -> MoHPolicy:
 
 def train_step(horizons, execution: str, batch: int):
     """One optimizer step of a fresh policy, as a function to time."""
-    policy = make_policy(horizons, execution=execution).train()
+    return train_step_of(make_policy(horizons, execution=execution), batch)
+
+
+def train_step_of(policy: MoHPolicy, batch: int = 64):
+    """One optimizer step of `policy` on a fixed random batch, as a function to time."""
+    policy.train()
     opt = torch.optim.AdamW(policy.parameters(), lr=1e-3)
     gen = torch.Generator().manual_seed(0)
     obs = torch.randn(batch, toy_env.OBS_DIM, generator=gen)
-    actions = torch.randn(batch, horizons[-1], toy_env.ACT_DIM, generator=gen)
+    actions = torch.randn(batch, policy.horizons[-1], toy_env.ACT_DIM, generator=gen)
 
     def step():
         loss, _ = policy.loss(obs, actions, generator=gen)
@@ -79,8 +84,13 @@ def train_step(horizons, execution: str, batch: int):
 
 def prediction(horizons, objective: str, batch: int):
     """One whole chunk prediction (10 Euler steps for flow), as a function to time."""
-    policy = make_policy(horizons, objective).eval()
-    obs = torch.randn(batch, toy_env.OBS_DIM)
+    return prediction_of(make_policy(horizons, objective), batch)
+
+
+def prediction_of(policy: MoHPolicy, batch: int = 1):
+    """One whole chunk prediction of `policy` for a fixed random batch, as a function to time."""
+    policy.eval()
+    obs = torch.randn(batch, toy_env.OBS_DIM, generator=torch.Generator().manual_seed(2))
     return lambda: policy.predict(obs, generator=torch.Generator().manual_seed(0))
 
 

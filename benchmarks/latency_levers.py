@@ -75,27 +75,6 @@ def with_padded_attention(policy):
     return policy
 
 
-def predictor(policy, batch: int = 1):
-    obs = torch.randn(batch, toy_env.OBS_DIM, generator=torch.Generator().manual_seed(2))
-    return lambda: policy.predict(obs, generator=torch.Generator().manual_seed(0))
-
-
-def trainer(policy, batch: int = 64):
-    policy.train()
-    opt = torch.optim.AdamW(policy.parameters(), lr=1e-3)
-    gen = torch.Generator().manual_seed(0)
-    obs = torch.randn(batch, toy_env.OBS_DIM, generator=gen)
-    actions = torch.randn(batch, policy.horizons[-1], toy_env.ACT_DIM, generator=gen)
-
-    def step():
-        loss, _ = policy.loss(obs, actions, generator=gen)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-
-    return step
-
-
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description="MoH batch-1 latency: where it goes, levers not taken")
     parser.add_argument("--rounds", type=int, default=9, help="interleaved rounds per comparison")
@@ -112,7 +91,7 @@ def main(argv=None) -> dict:
             eager = bm.make_policy(hs, objective).eval()
             compiled = bm.make_policy(hs, objective).eval()
             compiled.mix = torch.compile(compiled.mix, dynamic=False)
-            fns[f"{name} eager"], fns[f"{name} compiled"] = predictor(eager), predictor(compiled)
+            fns[f"{name} eager"], fns[f"{name} compiled"] = bm.prediction_of(eager), bm.prediction_of(compiled)
             t0 = time.perf_counter()
             out = fns[f"{name} compiled"]()
             compile_s[name] = time.perf_counter() - t0
@@ -165,17 +144,17 @@ def main(argv=None) -> dict:
         bm.make_policy(bm.MOH10, execution="packed"))
     obs, noise = torch.randn(16, toy_env.OBS_DIM, generator=g), torch.randn(16, H, toy_env.ACT_DIM, generator=g)
     diff = max_diff(plain.predict(obs, noise=noise), patched.predict(obs, noise=noise))
-    t = bm.interleaved_ms({"single": predictor(bm.make_policy(bm.SINGLE)),
-                           "padded": predictor(bm.make_policy(bm.MOH10, execution="padded")),
-                           "pad-free": predictor(plain), "patched": predictor(patched)}, R, inner=5)
+    t = bm.interleaved_ms({"single": bm.prediction_of(bm.make_policy(bm.SINGLE)),
+                           "padded": bm.prediction_of(bm.make_policy(bm.MOH10, execution="padded")),
+                           "pad-free": bm.prediction_of(plain), "patched": bm.prediction_of(patched)}, R, inner=5)
     rows.append(("B=1 flow prediction: padded / pad-free / pad-free with one padded attention call",
                  f"{bm.median_iqr(t['single'])[0]:.2f} ms",
                  " / ".join(f"{bm.median_iqr(t[n])[0]:.2f}" for n in ("padded", "pad-free", "patched")) + " ms",
                  " / ".join(f"{ratio(t, n, 'single'):.2f}x" for n in ("padded", "pad-free", "patched"))))
-    fns = {"single": trainer(bm.make_policy(bm.SINGLE, execution="packed"))}
+    fns = {"single": bm.train_step_of(bm.make_policy(bm.SINGLE, execution="packed"))}
     for tag, hs in (("{10,20,30}", bm.MOH3), ("{3..30}", bm.MOH10)):
-        fns[f"{tag} pad-free"] = trainer(bm.make_policy(hs, execution="packed"))
-        fns[f"{tag} patched"] = trainer(with_padded_attention(bm.make_policy(hs, execution="packed")))
+        fns[f"{tag} pad-free"] = bm.train_step_of(bm.make_policy(hs, execution="packed"))
+        fns[f"{tag} patched"] = bm.train_step_of(with_padded_attention(bm.make_policy(hs, execution="packed")))
     t = bm.interleaved_ms(fns, max(3, R // 2), inner=3)
     for tag in ("{10,20,30}", "{3..30}"):
         rows.append((f"optimizer step (batch 64) MoH{tag}: pad-free / with one padded attention call",
