@@ -3,7 +3,7 @@
 Not part of the reading order: a companion of `bench_moh.py` for one question, whether the
 batch-1 latency of MoH {3, ..., 30} can come within 1.2x of the single horizon H = 30 on a CPU.
 Every variant is timed interleaved with its baseline, as in `bench_moh.py`, and each ratio is a
-median over rounds. It measures, at batch 1 and one torch thread:
+median over rounds. It measures, at batch 1 and (unless a row says two) one torch thread:
 
 - whole predictions (flow: 10 Euler steps; regression: one pass), eager as `policy.py` runs them,
   and with `MoHPolicy.mix` compiled by `torch.compile` (its compile time is the first call's);
@@ -11,7 +11,15 @@ median over rounds. It measures, at batch 1 and one torch thread:
   compiled whole (fullgraph): what the extra copies cost once per-operation overhead is fused away;
 - one attention call over the ten copies (30 queries, 32 keys, a key mask) against one copy;
 - "pad for attention": the pad-free path with its per-copy attention calls replaced by one
-  padded call (scatter to the (N, H) grid, attend, gather back), for prediction and training.
+  padded call (scatter to the (N, H) grid, attend, gather back), for prediction and training;
+- "shared first block": in the first block every copy holds the same tokens, so their layer
+  norm, queries, keys, values and attention scores are computed once on H tokens, each copy
+  only masking its own keys; the later dense layers run on the sum(h) pad-free tokens;
+- the floor: the single horizon at batch 5 and 6 (150 and 180 action tokens per pass, against
+  MoH's 165 pad-free), at one and two threads, beside MoH at two threads. Any implementation of
+  MoH {3, ..., 30} runs the dense layers on at least 165 tokens with at least the single
+  horizon's operations, so its batch-1 ratio cannot fall far below the single horizon's
+  batch-5 ratio.
 
     python benchmarks/latency_levers.py           # about a minute and a half on 2 cores
 """
@@ -37,6 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_moh as bm  # noqa: E402  (puts the repository root on sys.path)
 
 import toy_env  # noqa: E402
+from moh import gate_softmax  # noqa: E402
 
 
 def ratio(times: dict[str, list[float]], a: str, b: str) -> float:
@@ -72,6 +81,50 @@ def with_padded_attention(policy):
     for block in policy.blocks:
         block.packed = (lambda a, kv, horizons, block=block:
                         padded_attention(block, a, kv, policy.grid_index, key_mask))
+    return policy
+
+
+class SharedFirstBlock:
+    """`MoHPolicy.mix` for the "shared first block" lever (eval only, gate fusion)."""
+
+    def __init__(self, policy):
+        self.p, (self.N, self.H) = policy, policy.mask.shape
+        key = torch.cat([torch.ones(self.N, policy.config.context_tokens, dtype=torch.bool), policy.mask], 1)
+        self.key_bias = torch.zeros(key.shape).masked_fill(~key, float("-inf"))  # (N, C+H)
+        self.grid = policy.grid_index  # packed token -> slot of the (N, H) grid
+        self.slot = torch.zeros(self.N * self.H, dtype=torch.long)  # grid slot -> packed token (pads: 0)
+        self.slot[self.grid] = torch.arange(len(self.grid))
+
+    def attend(self, q, k, v, ctx):
+        """q, k, v (B, N or 1, heads, H, d); ctx the block's context (k, v) -> packed (B, sum h, W)."""
+        B, heads, d = ctx[0].shape[0], q.shape[2], q.shape[-1]
+        k = torch.cat([ctx[0][:, None].expand(-1, k.shape[1], -1, -1, -1), k], 3)
+        v = torch.cat([ctx[1][:, None].expand(-1, v.shape[1], -1, -1, -1), v], 3)
+        s = (q @ k.transpose(-1, -2)) * d ** -0.5 + self.key_bias[None, :, None, None, :]
+        y = s.softmax(-1) @ v  # (B, N, heads, H, d)
+        return y.transpose(2, 3).reshape(B, self.N * self.H, heads * d).index_select(1, self.grid)
+
+    def mix(self, kvs, tokens, execution=None, padded=None):
+        p, N, H = self.p, self.N, self.H
+        B, W = tokens.shape[0], tokens.shape[2]
+        x = tokens[:, self.grid % H]  # the pad-free copies (B, sum h, W)
+        for i, (block, ctx) in enumerate(zip(p.blocks, kvs)):
+            q, k, v = block._qkv(tokens if i == 0 else x)
+            if i == 0:  # one copy's q, k, v serve all: (B, 1, heads, H, d)
+                q, k, v = (t[:, None] for t in (q, k, v))
+            else:  # pad-free -> the (N, H) grid
+                q, k, v = (t.index_select(2, self.slot).view(B, -1, N, H, W // block.heads).transpose(1, 2)
+                           for t in (q, k, v))
+            x = x + block.proj(self.attend(q, k, v, ctx))
+            x = x + block.mlp(block.ln2(x))
+        z = p.ln_f(x)
+        out = torch.cat([p.action_out(z), p.gate.logit(z)], -1)  # (B, sum h, D + 1)
+        grid = out.new_zeros(B, N * H, out.shape[-1]).index_copy(1, self.grid, out).view(B, N, H, -1)
+        return grid[..., :-1], gate_softmax(grid[..., -1], p.horizons)
+
+
+def shared_first_block(policy):
+    policy.mix = SharedFirstBlock(policy.eval()).mix
     return policy
 
 
@@ -162,7 +215,33 @@ def main(argv=None) -> dict:
                      f"{bm.median_iqr(t[f'{tag} pad-free'])[0]:.1f} / {bm.median_iqr(t[f'{tag} patched'])[0]:.1f} ms",
                      f"{ratio(t, f'{tag} pad-free', 'single'):.2f}x / {ratio(t, f'{tag} patched', 'single'):.2f}x"))
 
-    print(f"\n| measurement (one torch thread, median of {R} interleaved rounds) | H=30 | MoH{{3..30}} | ratio |")
+    # 5. The shared first block, at batch 1.
+    ref = bm.make_policy(bm.MOH10, execution="padded").eval()
+    fast = shared_first_block(bm.make_policy(bm.MOH10, execution="padded"))
+    shared_diff = max_diff(ref.predict(obs, noise=noise), fast.predict(obs, noise=noise))
+    for objective, inner in (("flow", 5), ("regression", 20)):
+        t = bm.interleaved_ms({n: bm.prediction_of(p) for n, p in (
+            ("single", bm.make_policy(bm.SINGLE, objective)), ("padded", bm.make_policy(bm.MOH10, objective)),
+            ("shared", shared_first_block(bm.make_policy(bm.MOH10, objective))))}, R, inner)
+        rows.append((f"B=1 {objective} prediction: padded / shared first block", f"{bm.median_iqr(t['single'])[0]:.2f} ms",
+                     " / ".join(f"{bm.median_iqr(t[n])[0]:.2f}" for n in ("padded", "shared")) + " ms",
+                     " / ".join(f"{ratio(t, n, 'single'):.2f}x" for n in ("padded", "shared"))))
+
+    # 6. The floor: the single horizon at batch 5 and 6 against batch 1; MoH at batch 1 beside.
+    for threads in (1, 2):
+        torch.set_num_threads(threads)
+        for objective, inner in (("flow", 5), ("regression", 20)):
+            fns = {f"B={b}": bm.prediction(bm.SINGLE, objective, b) for b in (1, 5, 6)}
+            fns["moh"] = bm.prediction(bm.MOH10, objective, 1)
+            t = bm.interleaved_ms(fns, R, inner)
+            res[f"floor_{objective}_{threads}"] = ratio(t, "B=5", "B=1")
+            rows.append((f"{threads} thread{'s' * (threads > 1)}, {objective}: H=30 at B=5 / B=6; MoH at B=1",
+                         f"{bm.median_iqr(t['B=1'])[0]:.2f} ms at B=1",
+                         f"{bm.median_iqr(t['moh'])[0]:.2f} ms",
+                         f"{ratio(t, 'B=5', 'B=1'):.2f}x / {ratio(t, 'B=6', 'B=1'):.2f}x; {ratio(t, 'moh', 'B=1'):.2f}x"))
+    torch.set_num_threads(1)
+
+    print(f"\n| measurement (one torch thread unless the row says two, median of {R} interleaved rounds) | H=30 | MoH{{3..30}} | ratio |")
     print("| --- | --- | --- | --- |")
     for row in rows:
         print("| " + " | ".join(row) + " |")
@@ -170,7 +249,7 @@ def main(argv=None) -> dict:
           f"{100 * res['flow_budget_ms']:.0f} µs per Euler step; the transformer's extra per Euler step is "
           f"{res['core_extra_us_eager']:.0f} µs eager, {res['core_extra_us_compiled']:.0f} µs compiled, "
           f"of which attention {2 * res['attention_extra_us']:.0f} µs (two blocks); "
-          f"pad-for-attention vs pad-free max |diff| {diff:.1e}")
+          f"pad-for-attention vs pad-free max |diff| {diff:.1e}; shared first block vs padded {shared_diff:.1e}")
     return res
 
 

@@ -21,3 +21,16 @@ def test_benchmark_runs_and_padded_equals_pad_free(capsys):
         assert res[key] > 0 and res[f"{key}_iqr"] >= 0, key
     last = capsys.readouterr().out.strip().splitlines()[-1]
     assert last.startswith("{") and '"env_steps_per_s"' in last
+
+
+def test_the_shared_first_block_lever_predicts_what_the_padded_path_does():
+    import torch
+    import latency_levers
+    import toy_env
+
+    gen = torch.Generator().manual_seed(5)
+    obs, noise = torch.randn(3, toy_env.OBS_DIM, generator=gen), torch.randn(3, 30, toy_env.ACT_DIM, generator=gen)
+    for objective, kw in (("flow", {"noise": noise}), ("regression", {})):
+        padded = bench_moh.make_policy(bench_moh.MOH10, objective, execution="padded").eval()
+        shared = latency_levers.shared_first_block(bench_moh.make_policy(bench_moh.MOH10, objective))
+        assert latency_levers.max_diff(padded.predict(obs, **kw), shared.predict(obs, **kw)) < 1e-5, objective
