@@ -202,9 +202,9 @@ def horizon_figure(runs: list[dict], tasks: list[str], path) -> None:
 def tasks_figure(path, suite=None, seed: int = 100_000) -> None:
     """One frame of every task of `suite` (the toy's by default) at the start of episode `seed`,
     with its expert's path."""
-    import toy_env
+    import experts
 
-    suite = suite or toy_env.TOY
+    suite = suite or experts.TOY
     plt = pyplot()
     fig, axes = plt.subplots(1, len(suite.tasks), figsize=(2.6 * len(suite.tasks), 2.8), squeeze=False)
     for ax, task in zip(axes[0], suite.tasks):

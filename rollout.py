@@ -1,6 +1,6 @@
 """Closed-loop evaluation: all episodes of a task stepped in lockstep, one policy call per replan.
 
-Reading order: after `policy.py` and `toy_env.py`; `train_toy.py` calls it. Implements the
+Reading order: after `policy.py`, `toy_env.py` and `experts.py`; `train_toy.py` calls it. Implements the
 paper's evaluation protocol (arXiv 2511.19433, section "Experimental Setup": execute the first
 5 actions of each chunk) and its dynamic inference (Algorithm 1, section "Dynamic Inference via
 Horizon Consensus"), where each episode executes its own consensus prefix K_exec.

@@ -38,6 +38,7 @@ import time
 import numpy as np
 import torch
 
+import experts
 import paired
 import report
 import toy_env
@@ -134,7 +135,7 @@ def _first_actions_l1(policy: NormalizedPolicy, demos, k: int = 5, seed: int = 0
 def study_l1_error(ctx: StudyContext) -> tuple[str, dict]:
     cfg = ctx.cfg
     n = min(50, cfg.demos_per_task)
-    held_out = {t: toy_env.collect_demos(t, n, seed=200_000) for t in ctx.tasks}
+    held_out = {t: experts.collect_demos(t, n, seed=200_000) for t in ctx.tasks}
     rows = []
     for name in SINGLES:
         for split, demos in (("train", {t: d[:n] for t, d in ctx.train_demos.items()}), ("held-out", held_out)):

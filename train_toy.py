@@ -1,7 +1,7 @@
 """Train single-horizon baselines and MoH on the toy tasks, evaluate them, print the paper's tables.
 
-Reading order: the script that puts everything together, read after the method files and
-`toy_env.py`. It reproduces, on a problem two CPU cores solve in minutes, the paper's Table 1
+Reading order: the script that puts everything together, read after the method files,
+`toy_env.py` and `experts.py`. It reproduces, on a problem two CPU cores solve in minutes, the paper's Table 1
 shape (arXiv 2511.19433, section "Comparisons with Related Work"), its single-horizon trade-off
 (Fig. 1, Table horizon_study) and its dynamic-inference figure (section "Effect of Dynamic
 Inference"):
@@ -28,8 +28,8 @@ import torch
 import claims
 import distributed
 import report
+import experts
 import studies
-import toy_env
 from checkpoints import CheckpointError
 from cli import check_at_least, parser_for
 from data import REPRESENTATIONS, normalized_dataset
@@ -203,7 +203,7 @@ def evaluate_task(trainer: Trainer, name: str, seed: int, r: float | None, task:
     return rollouts, time.perf_counter() - t0
 
 
-def main(argv: list[str] | None = None, suite=toy_env.TOY) -> dict:
+def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
     """The default run (or --study) on `suite`: the toy's tasks, or a maze of benchmarks/pointmaze.py."""
     try:
         cfg = parse_config(argv)

@@ -24,7 +24,7 @@ import torch
 from torch import Tensor
 
 import distributed
-import toy_env
+import experts
 from checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from flow import sample_tau
 from moh import NonFiniteError
@@ -139,7 +139,7 @@ class Trainer:
     specs: dict[str, dict]  # policy name -> PolicyConfig settings (at least the horizons)
     world: distributed.World = field(default_factory=distributed.World)
     log: Log = field(default_factory=Log)
-    suite: object = toy_env.TOY  # the benchmark: its observation and action sizes, its key
+    suite: object = experts.TOY  # the benchmark: its observation and action sizes, its key
 
     def spec(self, name: str) -> dict:
         if name not in self.specs:

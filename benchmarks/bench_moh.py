@@ -24,6 +24,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import experts  # noqa: E402
 import toy_env  # noqa: E402
 from moh import horizons_from_stride  # noqa: E402
 from policy import MoHPolicy, PolicyConfig  # noqa: E402
@@ -119,7 +120,7 @@ def env_rates(seconds: float) -> tuple[float, float]:
     step_rate = steps / (time.perf_counter() - t0)
     demos, t0 = 0, time.perf_counter()
     while time.perf_counter() - t0 < seconds:
-        toy_env.run_expert(toy_env.TASKS[demos % len(toy_env.TASKS)], demos)
+        experts.run_expert(toy_env.TASKS[demos % len(toy_env.TASKS)], demos)
         demos += 1
     return step_rate, demos / (time.perf_counter() - t0)
 

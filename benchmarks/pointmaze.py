@@ -10,7 +10,7 @@ Reading order: after `train_toy.py`, whose run this drives on a maze instead of 
   here from its description: a shortest route on the cell grid (breadth-first search from the
   goal's cell), waypoints at cell centres, a PD law toward the next one on the force action,
   Gaussian action noise.
-- `MazeSuite`: what `train_toy.main` needs of a benchmark (see `toy_env.ToySuite`).
+- `MazeSuite`: what `train_toy.main` needs of a benchmark (see `experts.ToySuite`).
 
 The policies predict the env's forces as they are (no origin: a force is not relative to the
 agent's position), 5 executed per chunk, on the same episode seeds, as on the toy:
@@ -38,6 +38,7 @@ with contextlib.redirect_stderr(io.StringIO()):  # its import prints a notice ab
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import experts  # noqa: E402
 import toy_env  # noqa: E402
 
 gym.register_envs(gymnasium_robotics)
@@ -172,7 +173,7 @@ class WaypointExpert:
 
 
 class MazeSuite:
-    """One maze as a benchmark of one task (see `toy_env.ToySuite` for what each member means)."""
+    """One maze as a benchmark of one task (see `experts.ToySuite` for what each member means)."""
 
     obs_dim, act_dim, origin = OBS_DIM, ACT_DIM, None
     supports_studies = False
@@ -198,11 +199,11 @@ class MazeSuite:
 
     def run_expert(self, seed: int, env: MazeEnv | None = None) -> tuple[toy_env.Episode, bool]:
         env = env or self.make(self.name)
-        return toy_env.roll_out_expert(env, WaypointExpert(np.random.default_rng([seed, 7])), seed)
+        return experts.roll_out_expert(env, WaypointExpert(np.random.default_rng([seed, 7])), seed)
 
     def collect_demos(self, task: str, n_episodes: int, seed: int = 0) -> list[toy_env.Episode]:
         env = self.make(task)
-        return toy_env.successful_episodes(lambda s: self.run_expert(s, env), n_episodes, seed, task)
+        return experts.successful_episodes(lambda s: self.run_expert(s, env), n_episodes, seed, task)
 
     def expert_success_rate(self, task: str, n_episodes: int, seed: int = 0) -> float:
         env = self.make(task)

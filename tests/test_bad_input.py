@@ -8,6 +8,7 @@ import pytest
 import torch
 
 import report
+import experts
 import toy_env
 import training
 from data import build_dataset
@@ -100,7 +101,7 @@ def test_a_diverging_run_ends_with_its_own_non_finite_loss_line():
         lr, min_lr, warmup_steps, train_steps, batch_size = 1e4, 1e-5, 1, 40, 8
         weight_decay, grad_clip, balance_stats = 0.0, 1e9, "global"
 
-    demos = toy_env.collect_demos("reach", 2)
+    demos = experts.collect_demos("reach", 2)
     obs, chunks = build_dataset(demos, 4)
     pcfg = PolicyConfig(obs_dim=toy_env.OBS_DIM, act_dim=2, horizons=HS, width=8, depth=1, heads=2)
     with pytest.raises(FloatingPointError, match=r"x: loss became non-finite at step \d+ .*lower --lr"):

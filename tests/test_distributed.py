@@ -7,6 +7,7 @@ import torch.distributed as dist
 import torch.multiprocessing as mp
 
 import distributed
+import experts
 import toy_env
 import train_toy as tt
 import training
@@ -16,7 +17,7 @@ from policy import MoHPolicy, PolicyConfig
 
 def setup():
     cfg = tt.Config(out="unused", ckpt_dir="unused", batch_size=8, train_steps=1, warmup_steps=1, lr=1e-3)
-    demos = toy_env.collect_demos("reach", 2) + toy_env.collect_demos("push-park", 2)
+    demos = experts.collect_demos("reach", 2) + experts.collect_demos("push-park", 2)
     obs, chunks = build_dataset(demos, 6)
     pcfg = PolicyConfig(obs_dim=toy_env.OBS_DIM, act_dim=toy_env.ACT_DIM, horizons=(2, 4, 6), width=16,
                         depth=1, heads=2, gate_noise=False, lambda_bal=1.0)  # a visible L_bal gradient

@@ -1,4 +1,4 @@
-"""Spec of `toy_env.py`, the stand-in for the paper's LIBERO suites (section "Simulation
+"""Spec of `toy_env.py` and `experts.py`, the stand-in for the paper's LIBERO suites (section "Simulation
 Experiments"): tasks from short to long, scripted experts, gymnasium conventions, robustness."""
 
 import numpy as np
@@ -7,25 +7,26 @@ from gymnasium.utils.env_checker import check_env
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import experts
 import toy_env as te
 
 edge_or_random = st.one_of(st.floats(-1e6, 1e6, allow_nan=False), st.sampled_from([-1.0, 1.0]))
 
 
 def test_tasks_run_from_shortest_to_longest_and_the_longest_is_three_times_the_shortest():
-    lengths = [np.mean([len(e.actions) for e in te.collect_demos(t, 20)]) for t in te.TASKS]
+    lengths = [np.mean([len(e.actions) for e in experts.collect_demos(t, 20)]) for t in te.TASKS]
     assert len(te.TASKS) >= 4 and lengths == sorted(lengths), lengths
     assert lengths[-1] >= 3 * lengths[0], lengths
 
 
 @pytest.mark.parametrize("task", te.TASKS)
 def test_scripted_expert_succeeds_on_at_least_95_percent_of_seeds(task):
-    assert te.expert_success_rate(task, 100, seed=1000) >= 0.95
+    assert experts.expert_success_rate(task, 100, seed=1000) >= 0.95
 
 
 @pytest.mark.parametrize("task", te.TASKS)
 def test_same_seed_gives_bit_identical_demonstrations(task):
-    a, b = te.collect_demos(task, 3, seed=5), te.collect_demos(task, 3, seed=5)
+    a, b = experts.collect_demos(task, 3, seed=5), experts.collect_demos(task, 3, seed=5)
     for x, y in zip(a, b):
         assert x.seed == y.seed
         assert np.array_equal(x.observations, y.observations) and np.array_equal(x.actions, y.actions)
@@ -34,7 +35,7 @@ def test_same_seed_gives_bit_identical_demonstrations(task):
 
 def test_detour_demonstrations_pass_the_obstacle_on_both_sides():
     sides = []
-    for ep in te.collect_demos("detour", 40):
+    for ep in experts.collect_demos("detour", 40):
         offset = ep.observations[:, 8:10]  # the obstacle relative to the agent
         at_obstacle = np.argmin(np.abs(offset[:, 1]))
         sides.append(offset[at_obstacle, 0] < 0)
@@ -43,7 +44,7 @@ def test_detour_demonstrations_pass_the_obstacle_on_both_sides():
 
 def test_fork_routes_coincide_up_to_the_junction_then_split_to_both_sides():
     sides = []
-    for ep in te.collect_demos("fork", 40):
+    for ep in experts.collect_demos("fork", 40):
         x = (ep.observations[:, 0] + 1) * te.SIZE / 2
         assert np.abs(x[:15] - x[0]).max() < 3.0, "the first 15 steps should not depend on the side"
         assert abs(x[-1] - x[0]) > te.FORK_ARM / 2
@@ -86,7 +87,7 @@ def test_reach_and_detour_count_only_a_stop_within_the_fine_tolerance(task, offs
 
 @pytest.mark.parametrize("task", te.TASKS)
 def test_episode_pairs_each_observation_with_the_action_that_answered_it(task):
-    ep = te.collect_demos(task, 1, seed=3)[0]
+    ep = experts.collect_demos(task, 1, seed=3)[0]
     obs0, _ = te.make(task).reset(seed=ep.seed)
     assert np.array_equal(ep.observations[0], obs0)
     assert ep.observations.shape == (len(ep.actions), te.OBS_DIM) and ep.actions.shape[1] == te.ACT_DIM
@@ -148,4 +149,4 @@ def test_bad_task_and_arguments_raise_value_error():
     with pytest.raises(ValueError, match="render_mode"):
         te.make("reach", render_mode="human")
     with pytest.raises(ValueError, match="n_episodes"):
-        te.collect_demos("reach", 0)
+        experts.collect_demos("reach", 0)

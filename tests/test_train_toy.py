@@ -14,6 +14,7 @@ import pytest
 import torch
 
 import report
+import experts
 import toy_env
 import train_toy as tt
 import training
@@ -94,7 +95,7 @@ def test_workers_and_one_process_give_identical_results(quick_run, tmp_path):
 
 def tiny_setup(seed=0):
     cfg = tt.Config(out="unused", ckpt_dir="unused", **{**tt.QUICK, "train_steps": 5})
-    demos = toy_env.collect_demos("reach", 2) + toy_env.collect_demos("push", 2)
+    demos = experts.collect_demos("reach", 2) + experts.collect_demos("push", 2)
     obs, chunks = build_dataset(demos, 6)
     pcfg = PolicyConfig(obs_dim=toy_env.OBS_DIM, act_dim=toy_env.ACT_DIM, horizons=(3, 6), width=16,
                         depth=1, heads=2)
@@ -155,7 +156,7 @@ def test_an_interrupted_write_leaves_no_file(tmp_path):
 
 
 def test_chunks_past_the_episode_end_repeat_the_last_action_relative_to_the_start():
-    ep = toy_env.collect_demos("reach", 1)[0]
+    ep = experts.collect_demos("reach", 1)[0]
     obs, chunks = build_dataset([ep], 30)
     T = len(ep.actions)
     assert obs.shape == (T, toy_env.OBS_DIM) and chunks.shape == (T, 30, toy_env.ACT_DIM)
@@ -312,7 +313,7 @@ def test_a_checkpoint_whose_key_matches_but_tensors_do_not_is_refused(tmp_path, 
 
 
 def test_increments_decode_to_the_chunk_start_relative_positions():
-    demos = toy_env.collect_demos("push-park", 2)
+    demos = experts.collect_demos("push-park", 2)
     _, positions = build_dataset(demos, 12, "positions")
     _, increments = build_dataset(demos, 12, "increments")
     torch.testing.assert_close(increments[:, 0], positions[:, 0])  # step 1 is relative to the agent
@@ -324,7 +325,7 @@ def test_increments_decode_to_the_chunk_start_relative_positions():
 
 
 def test_per_index_statistics_normalize_each_chunk_step_on_its_own():
-    obs, chunks = build_dataset(toy_env.collect_demos("reach", 3), 8, "positions")
+    obs, chunks = build_dataset(experts.collect_demos("reach", 3), 8, "positions")
     pooled, per_index = data_stats(obs, chunks), data_stats(obs, chunks, per_index=True)
     assert pooled["act_mean"].shape == (2,) and per_index["act_mean"].shape == (8, 2)
     normalized = (chunks - per_index["act_mean"]) / per_index["act_std"]
