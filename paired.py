@@ -174,20 +174,46 @@ def plan_for_half_width(a, b, target: float = 0.02, max_seeds: int = 100,
     return None
 
 
+def fixed_runs(results: dict, name: str, study: str | None = None) -> list[dict]:
+    """The fixed-execution runs called `name` in a results.json: its top-level runs, or those of
+    `study` in a `--study` run's file."""
+    if study is None:
+        runs = results.get("runs")
+        if runs is None:
+            raise ValueError(f"study: this file holds studies {sorted(results.get('studies', {}))}, "
+                             "expected FILE:STUDY to name one")
+    else:
+        if study not in results.get("studies", {}):
+            raise ValueError(f"study: expected one of {sorted(results.get('studies', {}))}, got {study!r}")
+        runs = results["studies"][study].get("runs", [])
+    chosen = [r for r in runs if r["name"] == name and r["execution"] == "fixed"]
+    if not chosen:
+        raise ValueError(f"name: expected one of {sorted({r['name'] for r in runs})}, got {name!r}")
+    return chosen
+
+
 if __name__ == "__main__":
     import json
     import sys
     from pathlib import Path
 
-    if len(sys.argv) != 5 or not (Path(sys.argv[1]).is_file() and Path(sys.argv[3]).is_file()):
-        raise SystemExit("usage: python paired.py RESULTS_A NAME_A RESULTS_B NAME_B  (two results.json files, "
-                         "possibly the same, evaluated on the same episodes; prints NAME_A - NAME_B per task)")
-    (res_a, name_a), (res_b, name_b) = [(json.loads(Path(f).read_text()), n) for f, n in (sys.argv[1:3], sys.argv[3:5])]
+    usage = ("usage: python paired.py RESULTS_A NAME_A RESULTS_B NAME_B  (two results.json files, possibly the same, "
+             "evaluated on the same episodes, each FILE or FILE:STUDY for a study's runs; prints NAME_A - NAME_B per task)")
+    specs = [arg.rsplit(":", 1) if arg.rsplit(":", 1)[0].endswith(".json") else [arg] for arg in sys.argv[1:5:2]]
+    if len(sys.argv) != 5 or not all(Path(spec[0]).is_file() for spec in specs):
+        raise SystemExit(usage)
+    (res_a, res_b) = [json.loads(Path(spec[0]).read_text()) for spec in specs]
     tasks = res_a["tasks"]
     if res_b["tasks"] != tasks or res_a["config"]["eval_seed"] != res_b["config"]["eval_seed"]:
         raise SystemExit("error: the two files were not evaluated on the same tasks and episode seeds")
-    runs = [{**r, "name": "a"} for r in res_a["runs"] if r["name"] == name_a and r["execution"] == "fixed"]
-    runs += [{**r, "name": "b"} for r in res_b["runs"] if r["name"] == name_b and r["execution"] == "fixed"]
-    print(f"| {name_a} ({sys.argv[1]}) − {name_b} ({sys.argv[3]}) | diff (points) | 95% interval |\n| --- | --- | --- |")
-    for c in compare(runs, "a", "b", tasks):
+    try:
+        runs = [{**r, "name": tag} for tag, res, spec, name in (("a", res_a, specs[0], sys.argv[2]),
+                                                              ("b", res_b, specs[1], sys.argv[4]))
+                for r in fixed_runs(res, name, spec[1] if len(spec) == 2 else None)]
+        rows = compare(runs, "a", "b", tasks)
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
+    print(f"| {sys.argv[2]} ({sys.argv[1]}) − {sys.argv[4]} ({sys.argv[3]}) | diff (points) | 95% interval |\n"
+          "| --- | --- | --- |")
+    for c in rows:
         print(f"| {c['task']} | {100 * c['diff']:+.1f} | [{100 * c['ci95'][0]:+.1f}, {100 * c['ci95'][1]:+.1f}] |")

@@ -145,3 +145,15 @@ def test_a_plan_adds_episodes_where_the_episodes_are_the_noise():
     assert paired.plan_for_half_width(a, b, target=0.001) is None
     with pytest.raises(ValueError, match="at least 2 training seeds"):
         paired.plan_for_half_width(a[:1], b[:1])
+
+
+def test_runs_are_read_from_the_top_level_or_from_a_named_study():
+    run = {"name": "H=10", "execution": "fixed", "seed": 0, "outcomes": {"reach": [1, 0]}}
+    dynamic = {**run, "execution": "dynamic"}
+    top, study = {"runs": [run, dynamic]}, {"studies": {"regression": {"runs": [run, {**run, "name": "other"}]}}}
+    assert paired.fixed_runs(top, "H=10") == [run]
+    assert paired.fixed_runs(study, "H=10", "regression") == [run]
+    for results, name, which, message in ((study, "H=10", None, "study"), (study, "H=10", "nope", "study"),
+                                          (top, "H=20", None, "name")):
+        with pytest.raises(ValueError, match=message):
+            paired.fixed_runs(results, name, which)
