@@ -16,6 +16,9 @@ import numpy as np
 from toy_env import (ACT_DIM, AGENT_R, AGENT_XY, BLOCK_HALF, FORK_SPEED, GOAL_TOL, KD, KP, OBS_DIM, OBSTACLE_R,
                      SIZE, TASKS, Episode, ToyEnv, make)
 
+# ---------------------------------------------------------------------------------------
+# Scripted experts and their demonstrations
+# ---------------------------------------------------------------------------------------
 
 
 def _clip_step(vec: np.ndarray, max_len: float) -> np.ndarray:

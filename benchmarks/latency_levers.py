@@ -16,12 +16,12 @@ median over rounds. It measures, at batch 1 and (unless a row says two) one torc
   norm, queries, keys, values and attention scores are computed once on H tokens, each copy
   only masking its own keys; the later dense layers run on the sum(h) pad-free tokens;
 - the floor: the single horizon at batch 5 and 6 (150 and 180 action tokens per pass, against
-  MoH's 165 pad-free), at one and two threads, beside MoH at two threads. Any implementation of
+  MoH's 165 pad-free), at one and two threads, each beside MoH at batch 1. Any implementation of
   MoH {3, ..., 30} runs the dense layers on at least 165 tokens with at least the single
   horizon's operations, so its batch-1 ratio cannot fall far below the single horizon's
   batch-5 ratio.
 
-    python benchmarks/latency_levers.py           # about a minute and a half on 2 cores
+    python benchmarks/latency_levers.py           # about a minute on 2 cores
 """
 
 from __future__ import annotations
@@ -56,6 +56,12 @@ def max_diff(xs, ys) -> float:
     return max((x - y).abs().max().item() for x, y in zip(xs, ys))
 
 
+def key_mask_of(policy) -> torch.Tensor:
+    """Bool (N, C+H): the keys each horizon copy attends to (its context, then its valid steps)."""
+    ctx = torch.ones(len(policy.horizons), policy.config.context_tokens, dtype=torch.bool)
+    return torch.cat([ctx, policy.mask], dim=1)
+
+
 def padded_attention(block, a, kv, grid, key_mask):
     """`Block.packed` with one attention call: the packed tokens' q, k, v scattered to the
     (B*N, H) padded grid, attended under the key mask (N, C+H), gathered back."""
@@ -76,8 +82,7 @@ def padded_attention(block, a, kv, grid, key_mask):
 
 def with_padded_attention(policy):
     """Patch `policy`'s blocks to run `padded_attention` on the pad-free path."""
-    C = policy.config.context_tokens
-    key_mask = torch.cat([torch.ones(len(policy.horizons), C, dtype=torch.bool), policy.mask], dim=1)
+    key_mask = key_mask_of(policy)
     for block in policy.blocks:
         block.packed = (lambda a, kv, horizons, block=block:
                         padded_attention(block, a, kv, policy.grid_index, key_mask))
@@ -89,7 +94,7 @@ class SharedFirstBlock:
 
     def __init__(self, policy):
         self.p, (self.N, self.H) = policy, policy.mask.shape
-        key = torch.cat([torch.ones(self.N, policy.config.context_tokens, dtype=torch.bool), policy.mask], 1)
+        key = key_mask_of(policy)
         self.key_bias = torch.zeros(key.shape).masked_fill(~key, float("-inf"))  # (N, C+H)
         self.grid = policy.grid_index  # packed token -> slot of the (N, H) grid
         self.slot = torch.zeros(self.N * self.H, dtype=torch.long)  # grid slot -> packed token (pads: 0)
@@ -105,6 +110,7 @@ class SharedFirstBlock:
         return y.transpose(2, 3).reshape(B, self.N * self.H, heads * d).index_select(1, self.grid)
 
     def mix(self, kvs, tokens, execution=None, padded=None):
+        """As `MoHPolicy.mix` (whose arguments `predict` passes; execution and padded are unused)."""
         p, N, H = self.p, self.N, self.H
         B, W = tokens.shape[0], tokens.shape[2]
         x = tokens[:, self.grid % H]  # the pad-free copies (B, sum h, W)
