@@ -16,8 +16,10 @@ from policy import MoHPolicy, PolicyConfig
 
 
 STATS = ("obs_mean", "obs_std", "act_mean", "act_std")  # the normalization saved beside the weights
-# Run settings added to the key after checkpoints were written, at the value those were trained with.
-RUN_FIELDS_ADDED = {"representation": "positions", "per_index_norm": False}
+# Run settings added to the key after checkpoints were written, at the value those were trained with
+# (before per-seed demonstrations every seed learnt from episode seeds 0, 1, ...).
+RUN_FIELDS_ADDED = {"representation": "positions", "per_index_norm": False, "demo_seed": 0, "world_size": 1,
+                    "balance_stats": "global", "threads": 1}
 
 
 class CheckpointError(RuntimeError):

@@ -104,11 +104,16 @@ def run_expert(task: str, seed: int) -> tuple[Episode, bool]:
     return roll_out_expert(make(task), ScriptedExpert(task, np.random.default_rng([seed, 7])), seed)
 
 
+def attempts_for(n_episodes: int) -> int:
+    """The most episode seeds `successful_episodes` tries for `n_episodes` successes."""
+    return 3 * n_episodes + 11
+
+
 def successful_episodes(run, n_episodes: int, seed: int, task: str) -> list[Episode]:
     """The first `n_episodes` successes of `run(s)` -> (episode, success) over s = seed, seed + 1, ..."""
     demos, s = [], seed
     while len(demos) < n_episodes:
-        if s - seed > 3 * n_episodes + 10:
+        if s - seed >= attempts_for(n_episodes):
             raise RuntimeError(f"the {task} expert failed too often ({len(demos)} of {s - seed} kept)")
         episode, success = run(s)
         if success:

@@ -74,7 +74,7 @@ class StudyContext:
     tasks: list[str]
     eval_seeds: list[int]
     policy: Callable[..., NormalizedPolicy]  # (policy name, seed[, objective]) -> trained policy
-    train_demos: dict[str, list]  # task -> the training demonstrations
+    train_demos: Callable[[int], dict]  # training seed -> {task: its training demonstrations}
     path: Callable[[str], object]  # a file name of the run's results -> where to write it (report.ResultSet)
     _fixed: dict = dataclasses.field(default_factory=dict)
 
@@ -138,8 +138,10 @@ def study_l1_error(ctx: StudyContext) -> tuple[str, dict]:
     held_out = {t: experts.collect_demos(t, n, seed=200_000) for t in ctx.tasks}
     rows = []
     for name in SINGLES:
-        for split, demos in (("train", {t: d[:n] for t, d in ctx.train_demos.items()}), ("held-out", held_out)):
-            per_seed = [{t: _first_actions_l1(ctx.policy(name, s), demos[t], seed=s) for t in ctx.tasks}
+        for split in ("train", "held-out"):
+            demos = {s: {t: ctx.train_demos(s)[t][:n] for t in ctx.tasks} if split == "train" else held_out
+                     for s in cfg.seeds}
+            per_seed = [{t: _first_actions_l1(ctx.policy(name, s), demos[s][t], seed=s) for t in ctx.tasks}
                         for s in cfg.seeds]
             rows.append({"name": name, "split": split, "l1_cm": {t: [p[t] for p in per_seed] for t in ctx.tasks}})
     head = "| policy | demos | " + " | ".join(ctx.tasks) + " | average |\n" + "| --- " * (len(ctx.tasks) + 3) + "|\n"
@@ -314,8 +316,7 @@ NEEDS = {"dynamic": [(DENSE, None)], "l1-error": [(n, None) for n in SINGLES], "
          "max-horizon": [(n, None) for _, n in MAX_HORIZON], "gate-weights": [(DENSE, None), (NO_BAL, None)]}
 
 
-def run(cfg, tasks: list[str], eval_seeds: list[int], by_task: dict, trainer: training.Trainer,
-        t_start: float) -> dict:
+def run(cfg, tasks: list[str], eval_seeds: list[int], trainer: training.Trainer, t_start: float) -> dict:
     """`--study`: each study of cfg.study on the policies `trainer` loads or trains; writes
     results.md and results.json (under the key "studies") to cfg.out. Every needed policy that
     has no checkpoint yet is trained first, `--jobs` at a time (`training.Trainer.pretrain`)."""
@@ -325,12 +326,11 @@ def run(cfg, tasks: list[str], eval_seeds: list[int], by_task: dict, trainer: tr
 
     def policy(name: str, seed: int, objective: str | None = None) -> NormalizedPolicy:
         if (name, seed, objective) not in cache:
-            cache[name, seed, objective] = NormalizedPolicy(trainer.get(name, seed, objective)[0], trainer.stats,
-                                                            cfg.representation)
+            cache[name, seed, objective] = trainer.normalized(name, seed, objective)
         return cache[name, seed, objective]
 
     with report.ResultSet(cfg.out) as files:  # every file of the set replaced together at the end
-        ctx = StudyContext(cfg, tasks, eval_seeds, policy, by_task, files.path)
+        ctx = StudyContext(cfg, tasks, eval_seeds, policy, lambda seed: trainer.data(seed).demos, files.path)
         sections, records = [], {}
         for name in cfg.study:
             t0 = time.perf_counter()

@@ -32,9 +32,10 @@ import experts
 import studies
 from checkpoints import CheckpointError
 from cli import check_at_least, parser_for
-from data import REPRESENTATIONS, normalized_dataset
+from data import REPRESENTATIONS
 from moh import horizons_from_stride
-from rollout import NormalizedPolicy, evaluate, record_episode, run_record
+from rollout import evaluate, record_episode, run_record
+import training
 from training import Log, Trainer, checkpoint_path
 
 # ---------------------------------------------------------------------------------------
@@ -135,6 +136,13 @@ class Config:
             raise ValueError(f"--objective: expected 'flow' or 'regression', got {self.objective!r}")
         if not self.seeds or any(s < 0 for s in self.seeds) or len(set(self.seeds)) != len(self.seeds):
             raise ValueError(f"--seeds: expected distinct integers >= 0, got {self.seeds}")
+        lo, hi = self.eval_seed, self.eval_seed + self.episodes_per_task
+        for seed in self.seeds:  # evaluating on a policy's own demonstrations would measure memory, not skill
+            d_lo = training.demo_seed(seed)
+            d_hi = d_lo + experts.attempts_for(self.demos_per_task)
+            if lo < d_hi and d_lo < hi:
+                raise ValueError(f"--eval-seed: episodes {lo}..{hi - 1} overlap the demonstrations of training seed "
+                                 f"{seed} (episode seeds {d_lo}..{d_hi - 1}); expected a range outside them")
         if not self.dynamic_r or any(not (r > 0 and math.isfinite(r)) for r in self.dynamic_r):
             raise ValueError(f"--dynamic-r: expected finite numbers > 0, got {self.dynamic_r}")
         if "all" in self.study:
@@ -195,7 +203,7 @@ def evaluate_task(trainer: Trainer, name: str, seed: int, r: float | None, task:
     (Rollouts, seconds). Tasks are independent (each draws its own noise from `seed`), so a
     setting's tasks can run in different workers."""
     t0, cfg = time.perf_counter(), trainer.cfg
-    policy = NormalizedPolicy(trainer.get(name, seed)[0], trainer.stats, cfg.representation, trainer.suite.origin)
+    policy = trainer.normalized(name, seed)
     dyn = None if r is None else {"r": r, "n": cfg.dynamic_n, "m": cfg.dynamic_m}
     eval_seeds = list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task))
     rollouts = evaluate(policy, task, eval_seeds, n_exec=cfg.n_exec if r is None else cfg.dynamic_n, dynamic=dyn,
@@ -224,21 +232,19 @@ def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
         threads_per_process=torch.get_num_threads(), jobs=cfg.jobs)
     tasks = list(suite.tasks)
 
-    # -- demonstrations and the dataset --
+    # -- demonstrations and the dataset: each training seed its own (training.demo_seed) --
+    # Chunks as long as the longest policy needs (a policy trains on their first H steps); the
+    # statistics come from the default run's 30-step chunks, whatever policies are trained.
+    H_data = max(SPECS[n]["horizons"][-1] for n in [*cfg.policy_names(), *SINGLES])
+    trainer = Trainer(cfg, SPECS, world, log, suite, chunk_len=H_data, stats_len=max(hs[-1] for _, hs in POLICIES))
     with phases("demonstrations"):
-        by_task = {task: suite.collect_demos(task, cfg.demos_per_task, seed=0) for task in tasks}
-        # Chunks as long as the longest policy needs (a policy trains on their first H steps); the
-        # statistics come from the default run's 30-step chunks, whatever policies are trained.
-        H_data = max(SPECS[n]["horizons"][-1] for n in [*cfg.policy_names(), *SINGLES])
-        obs_n, chunks_n, stats = normalized_dataset([d for task in tasks for d in by_task[task]], H_data,
-                                                    max(hs[-1] for _, hs in POLICIES), cfg.representation,
-                                                    cfg.per_index_norm, suite.origin)
-    log("data", samples=len(obs_n), chunk=H_data, fill="last-action", elapsed_s=phases.seconds["demonstrations"])
-    trainer = Trainer(cfg, obs_n, chunks_n, stats, SPECS, world, log, suite)
+        first = trainer.data(cfg.seeds[0])  # the other seeds' are built where they are trained
+    log("data", seed=cfg.seeds[0], samples=len(first.obs), chunk=H_data, fill="last-action",
+        elapsed_s=phases.seconds["demonstrations"])
     if cfg.study:
         if world.size > 1:
             raise SystemExit("error: --study runs in one process, not under torchrun")
-        return studies.run(cfg, tasks, list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task)), by_task,
+        return studies.run(cfg, tasks, list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task)),
                            trainer, t_start)
     with phases("expert"):
         expert = {t: suite.expert_success_rate(t, cfg.episodes_per_task, cfg.eval_seed) for t in tasks}
@@ -277,7 +283,7 @@ def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
 
     film_of = next(n for n in [studies.DENSE, *cfg.policies] if n in cfg.policies)  # the rollout GIF's policy
     with phases("film"):
-        film_policy = NormalizedPolicy(trainer.get(film_of, cfg.seeds[0])[0], stats, cfg.representation, suite.origin)
+        film_policy = trainer.normalized(film_of, cfg.seeds[0])
         films = {t: record_episode(film_policy, t, cfg.eval_seed, cfg.n_exec, cfg.seeds[0], cfg.film_every, suite.make)
                  for t in tasks}
 

@@ -13,6 +13,7 @@ handed to `studies.run` or rebuilt in a worker process.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import multiprocessing
 import time
@@ -26,9 +27,11 @@ from torch import Tensor
 import distributed
 import experts
 from checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from data import normalized_dataset
 from flow import sample_tau
 from moh import NonFiniteError
 from policy import MoHPolicy, PolicyConfig
+from rollout import NormalizedPolicy
 
 
 @dataclass
@@ -111,11 +114,44 @@ def train_policy(pcfg: PolicyConfig, obs: Tensor, chunks: Tensor, cfg, seed: int
 # ---------------------------------------------------------------------------------------
 
 
-def train_key(pcfg: PolicyConfig, cfg, seed: int) -> dict:
-    """Everything that determines a checkpoint's weights."""
+def train_key(pcfg: PolicyConfig, cfg, seed: int, world_size: int = 1) -> dict:
+    """Everything that determines a checkpoint's weights: the policy, the seed and the
+    demonstrations it draws, the optimizer's settings, the torch threads (float sums split by
+    thread count), and under torchrun the world size and the balance statistics mode."""
     fields = ["demos_per_task", "train_steps", "batch_size", "lr", "min_lr", "warmup_steps",
-              "weight_decay", "grad_clip", "representation", "per_index_norm"]
-    return {"policy": pcfg.to_dict(), "seed": seed, **{f: getattr(cfg, f) for f in fields}}
+              "weight_decay", "grad_clip", "representation", "per_index_norm", "threads"]
+    key = {"policy": pcfg.to_dict(), "seed": seed, "demo_seed": demo_seed(seed), "world_size": world_size,
+           **{f: getattr(cfg, f) for f in fields}}
+    key["balance_stats"] = cfg.balance_stats if world_size > 1 else "global"  # one process: the same either way
+    return key
+
+
+# ---------------------------------------------------------------------------------------
+# Each training seed's demonstrations
+# ---------------------------------------------------------------------------------------
+
+DEMO_SEED_STRIDE = 1_000_000
+"""Training seed s learns from the successful expert episodes of episode seeds s * 10^6, s * 10^6 + 1,
+... (seed 0: 0, 1, ...), so the seeds' data differ and their spread includes the data's; the
+evaluation episode ranges (50,000+ validation, 100,000+ and 300,000+ evaluation) lie between."""
+
+
+def demo_seed(seed: int) -> int:
+    """The first episode seed of training seed `seed`'s demonstrations."""
+    return seed * DEMO_SEED_STRIDE
+
+
+@dataclass
+class Dataset:
+    """One training seed's data: its demonstrations, their normalized chunks and the statistics."""
+
+    demos: dict[str, list]  # task -> the successful expert episodes
+    obs: Tensor  # (M, obs_dim), normalized
+    chunks: Tensor  # (M, H_data, D), normalized
+    stats: dict[str, Tensor]  # the normalization, saved in every checkpoint
+
+
+_DATASETS: dict[tuple, Dataset] = {}  # built once per process and setting (workers keep theirs across jobs)
 
 
 def for_objective(cfg, objective: str | None):
@@ -133,13 +169,25 @@ class Trainer:
     """Trains or loads the policies of one run, by name (see `get`)."""
 
     cfg: object  # train_toy.Config
-    obs: Tensor  # (M, obs_dim), normalized
-    chunks: Tensor  # (M, H_data, D), normalized
-    stats: dict[str, Tensor]  # the normalization, saved in every checkpoint
     specs: dict[str, dict]  # policy name -> PolicyConfig settings (at least the horizons)
     world: distributed.World = field(default_factory=distributed.World)
     log: Log = field(default_factory=Log)
-    suite: object = experts.TOY  # the benchmark: its observation and action sizes, its key
+    suite: object = experts.TOY  # the benchmark: its tasks, observation and action sizes, its key
+    chunk_len: int = 30  # H_data: the chunks' length, the longest horizon a run trains
+    stats_len: int = 30  # the normalization pools the chunks' first stats_len steps (data.normalized_dataset)
+
+    def data(self, seed: int) -> Dataset:
+        """Training seed `seed`'s demonstrations (from episode seed `demo_seed(seed)` on) and chunks."""
+        cfg = self.cfg
+        key = (self.suite.name, json.dumps(self.suite.key(), sort_keys=True), cfg.demos_per_task,
+               cfg.representation, cfg.per_index_norm, self.chunk_len, self.stats_len, seed)
+        if key not in _DATASETS:
+            demos = {t: self.suite.collect_demos(t, cfg.demos_per_task, seed=demo_seed(seed)) for t in self.suite.tasks}
+            obs, chunks, stats = normalized_dataset([d for t in self.suite.tasks for d in demos[t]], self.chunk_len,
+                                                    self.stats_len, cfg.representation, cfg.per_index_norm,
+                                                    self.suite.origin)
+            _DATASETS[key] = Dataset(demos, obs, chunks, stats)
+        return _DATASETS[key]
 
     def spec(self, name: str) -> dict:
         if name not in self.specs:
@@ -153,18 +201,24 @@ class Trainer:
         pcfg = PolicyConfig(obs_dim=self.suite.obs_dim, act_dim=self.suite.act_dim, objective=cfg.objective,
                             width=cfg.width, depth=cfg.depth, heads=cfg.heads, context_tokens=cfg.context_tokens,
                             **self.spec(name))
-        key = {**train_key(pcfg, cfg, seed), **self.suite.key()}
+        key = {**train_key(pcfg, cfg, seed, self.world.size), **self.suite.key()}
         path = checkpoint_path(name, cfg, seed)
+        data = self.data(seed)
         loaded = load_checkpoint(path, key)
         if loaded is not None:
-            if any(not torch.equal(loaded[1][k], self.stats[k]) for k in self.stats):
+            if any(not torch.equal(loaded[1][k], data.stats[k]) for k in data.stats):
                 raise CheckpointError(f"checkpoint {path} was trained on other data statistics; delete it")
             return loaded[0], True
-        policy = train_policy(pcfg, self.obs, self.chunks, cfg, seed, name, self.world, self.log)
+        policy = train_policy(pcfg, data.obs, data.chunks, cfg, seed, name, self.world, self.log)
         if self.world.main:
-            save_checkpoint(path, key, policy, self.stats)
+            save_checkpoint(path, key, policy, data.stats)
         self.world.barrier()
         return policy, False
+
+    def normalized(self, name: str, seed: int, objective: str | None = None) -> NormalizedPolicy:
+        """`get`'s policy with its seed's statistics, taking raw observations (rollout.NormalizedPolicy)."""
+        return NormalizedPolicy(self.get(name, seed, objective)[0], self.data(seed).stats, self.cfg.representation,
+                                self.suite.origin)
 
     def pipeline(self, jobs: list[tuple[str, int, str | None]], after: dict[tuple[str, int], list[tuple]]
                  ) -> tuple[dict[tuple[str, int], float], dict[tuple, object], float]:

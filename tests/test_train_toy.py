@@ -155,6 +155,18 @@ def test_an_interrupted_write_leaves_no_file(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_each_training_seed_learns_from_its_own_demonstrations_and_seed_0_from_episodes_0_on():
+    cfg = tt.Config(out="unused", ckpt_dir="unused", **{**tt.QUICK, "demos_per_task": 2})
+    trainer = training.Trainer(cfg, tt.SPECS)
+    zero, one = trainer.data(0), trainer.data(1)
+    for task in toy_env.TASKS:
+        assert [ep.seed for ep in zero.demos[task]] == [ep.seed for ep in experts.collect_demos(task, 2, seed=0)]
+        assert all(ep.seed >= training.DEMO_SEED_STRIDE for ep in one.demos[task])
+    assert not torch.equal(zero.stats["obs_mean"], one.stats["obs_mean"])
+    key0, key1 = (training.train_key(PolicyConfig(obs_dim=1, act_dim=1), cfg, s) for s in (0, 1))
+    assert (key0["demo_seed"], key1["demo_seed"]) == (0, training.DEMO_SEED_STRIDE)
+
+
 def test_chunks_past_the_episode_end_repeat_the_last_action_relative_to_the_start():
     ep = experts.collect_demos("reach", 1)[0]
     obs, chunks = build_dataset([ep], 30)
@@ -244,6 +256,8 @@ def test_an_unknown_study_is_a_one_line_error():
     (["--dynamic-r", "1.1", "inf"], "--dynamic-r: expected finite numbers > 0"),
     (["--representation", "velocities"], "--representation: expected one of"),
     (["--policies", "H=10", "H=7"], "--policies: expected distinct names"),
+    (["--eval-seed", "0"], "--eval-seed: episodes 0..99 overlap the demonstrations of training seed 0"),
+    (["--seeds", "0", "2", "--eval-seed", "2000100"], "overlap the demonstrations of training seed 2"),
 ])
 def test_every_flag_is_checked_before_any_work_with_one_line(args, message, tmp_path, capsys):
     with pytest.raises(SystemExit) as stop:
