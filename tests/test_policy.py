@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from torch.nn import functional as F
 
 from flow import interpolate, target_velocity
+from moh import balance_loss, fuse
 from policy import MoHPolicy, PolicyConfig
 from strategies import horizon_sets
 
@@ -28,9 +29,9 @@ def tokens_for(policy, B, gen):
     return policy.query_tokens(B)
 
 
-def joint_reference(policy, obs, tokens):
+def joint_hidden(policy, obs, tokens):
     """One horizon the obvious way: [context | actions] in one sequence, context rows blind to
-    actions, full attention otherwise; returns the action outputs (B, h, D)."""
+    actions, full attention otherwise; returns the final hidden states of the actions (B, h, W)."""
     B, h, W = tokens.shape
     C = policy.config.context_tokens
     x = torch.cat([policy.obs_encoder(obs).view(B, C, W), tokens], dim=1)
@@ -39,7 +40,30 @@ def joint_reference(policy, obs, tokens):
     for block in policy.blocks:
         q, k, v = block._qkv(x)
         x = block._finish(x, F.scaled_dot_product_attention(q, k, v, attn_mask=allowed))
-    return policy.action_out(policy.ln_f(x[:, C:]))
+    return policy.ln_f(x[:, C:])
+
+
+def joint_reference(policy, obs, tokens):
+    """joint_hidden's action outputs (B, h, D)."""
+    return policy.action_out(joint_hidden(policy, obs, tokens))
+
+
+def fused_reference(policy, obs, tokens):
+    """Eq. (11-13) copy by copy, with loops: each horizon's output from its own pass, the gate's
+    softmax over the horizons valid at each step, and their weighted sum (B, H, D)."""
+    hs, (B, H, _) = policy.horizons, tokens.shape
+    outs, logits = [], []
+    for h in hs:
+        z = joint_hidden(policy, obs, tokens[:, :h])
+        outs.append(policy.action_out(z))
+        logits.append(policy.gate.logit(z).squeeze(-1))
+    fused = torch.zeros(B, H, ACT)
+    for k in range(H):
+        valid = [n for n, h in enumerate(hs) if k < h]
+        w = torch.stack([logits[n][:, k] for n in valid], dim=1).softmax(dim=1)  # (B, |H_k|)
+        for j, n in enumerate(valid):
+            fused[:, k] += w[:, j, None] * outs[n][:, k]
+    return fused
 
 
 @settings(max_examples=15)
@@ -217,3 +241,103 @@ def test_policy_errors_name_the_argument():
         policy.loss(torch.randn(2, OBS), torch.randn(2, 5, ACT))
     with pytest.raises(ValueError, match="noise"):
         policy.predict(torch.randn(2, OBS), noise=torch.randn(2, 3, ACT))
+
+
+# -- the composition: Eq. (17) and the fused inference of Eq. (13) and (5) ----------------
+
+
+def loss_inputs(policy, B=4, seed=11):
+    gen = torch.Generator().manual_seed(seed)
+    H = policy.horizons[-1]
+    obs, actions = torch.randn(B, OBS, generator=gen), torch.randn(B, H, ACT, generator=gen)
+    noise, tau = torch.randn(B, H, ACT, generator=gen), torch.rand(B, generator=gen)
+    return obs, actions, noise, tau
+
+
+@pytest.mark.parametrize("objective", ["flow", "regression"])
+def test_the_loss_terms_recombine_to_eq_17_with_the_configured_lambdas(objective):
+    policy = make_policy((2, 4, 6), objective, lambda_ind=0.7, lambda_bal=0.3, gate_noise=False)
+    with torch.no_grad():  # a skewed gate, so that L_bal is far from 0
+        policy.gate.logit.weight.normal_(0, 3.0, generator=torch.Generator().manual_seed(0))
+    obs, actions, noise, tau = loss_inputs(policy)
+    total, terms = policy.loss(obs, actions, noise=noise, tau=tau)
+    # every term recomputed from the pieces, independently of policy.loss
+    if objective == "flow":
+        tokens, target, err = policy.flow_tokens(interpolate(noise, actions, tau), tau), target_velocity(noise, actions), torch.square
+    else:
+        tokens, target, err = policy.query_tokens(4), actions, torch.abs
+    per_h, alpha = policy.mix(policy.encode(obs), tokens)
+    l_mix = err(fuse(per_h, alpha) - target).mean()
+    l_ind = sum(err(per_h[:, n, :h] - target[:, :h]).mean() for n, h in enumerate(policy.horizons))
+    l_bal = balance_loss(alpha, policy.horizons)
+    assert l_bal > 0.05, "the test needs a balance term that matters"
+    for name, value in (("loss/mix", l_mix), ("loss/ind", l_ind), ("loss/bal", l_bal)):
+        torch.testing.assert_close(terms[name], value, rtol=1e-5, atol=1e-6, msg=name)
+    torch.testing.assert_close(total, l_mix + 0.7 * l_ind + 0.3 * l_bal, rtol=1e-5, atol=1e-6)  # Eq. (17)
+    torch.testing.assert_close(terms["loss"], total)
+
+
+@pytest.mark.parametrize("objective", ["flow", "regression"])
+def test_l_mix_trains_the_gate_the_heads_and_the_shared_transformer_and_l_bal_the_gate(objective):
+    policy = make_policy((2, 4, 6), objective, gate_noise=False)
+    obs, actions, noise, tau = loss_inputs(policy)
+    reaches = {"gate": policy.gate.logit.weight, "action head": policy.action_out.weight,
+               "shared transformer": policy.blocks[0].qkv.weight, "observation encoder": policy.obs_encoder[0].weight}
+    for term, must_reach in (("loss/mix", list(reaches)), ("loss/bal", ["gate", "shared transformer"])):
+        policy.zero_grad()
+        policy.loss(obs, actions, noise=noise, tau=tau)[1][term].backward()
+        for part in must_reach:
+            grad = reaches[part].grad
+            assert grad is not None and grad.abs().sum() > 0, f"{term} does not reach the {part}"
+    policy.zero_grad()
+    policy.loss(obs, actions, noise=noise, tau=tau)[1]["loss/bal"].backward()
+    assert policy.action_out.weight.grad is None or policy.action_out.weight.grad.abs().sum() == 0, \
+        "L_bal depends on the gate weights only, not on the action head"
+
+
+@pytest.mark.parametrize("execution", ["padded", "packed"])
+def test_flow_predict_integrates_the_fused_velocity_of_every_copy(execution):
+    policy = make_policy((2, 4, 6), "flow", flow_steps=3, execution=execution)
+    gen = torch.Generator().manual_seed(12)
+    obs, noise = torch.randn(3, OBS, generator=gen), torch.randn(3, 6, ACT, generator=gen)
+    x = noise
+    with torch.no_grad():
+        for i in range(3):  # Eq. (5) by hand: x <- x + dt * v_fused(x, tau), tau = 0, 1/3, 2/3
+            tau = torch.full((3,), i / 3)
+            x = x + fused_reference(policy, obs, policy.flow_tokens(x, tau)) / 3
+    torch.testing.assert_close(policy.predict(obs, noise=noise).fused, x, rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("execution", ["padded", "packed"])
+def test_regression_predict_is_the_gate_weighted_sum_of_every_copy(execution):
+    policy = make_policy((2, 4, 6), "regression", execution=execution)
+    obs = torch.randn(3, OBS, generator=torch.Generator().manual_seed(13))
+    with torch.no_grad():
+        expected = fused_reference(policy, obs, policy.query_tokens(3))
+    torch.testing.assert_close(policy.predict(obs).fused, expected, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("objective", ["flow", "regression"])
+def test_no_horizon_copy_is_ignored_at_inference(objective):
+    """Shifting copy n's output moves the prediction at every step that copy covers (for
+    regression by exactly alpha[n, k] times the shift, Eq. 13, and nowhere else)."""
+    policy = make_policy((2, 4, 6), objective, flow_steps=2)
+    obs = torch.randn(2, OBS, generator=torch.Generator().manual_seed(14))
+    noise = torch.randn(2, 6, ACT, generator=torch.Generator().manual_seed(15)) if objective == "flow" else None
+    base = policy.predict(obs, noise=noise)
+    for n, h in enumerate(policy.horizons):
+        def shift(module, inputs, out, n=n):
+            out = out.clone()
+            out[:, n] += 1.0
+            return out
+
+        handle = policy.action_out.register_forward_hook(shift)
+        try:
+            moved = policy.predict(obs, noise=noise)
+        finally:
+            handle.remove()
+        change = (moved.fused - base.fused).abs().amax(dim=(0, 2))  # (H,)
+        assert (change[:h] > 1e-3).all(), f"copy h={h} is ignored at some of its steps"
+        if objective == "regression":
+            torch.testing.assert_close(moved.fused - base.fused, base.alpha[:, n, :, None].expand(-1, -1, ACT),
+                                       rtol=1e-4, atol=1e-5)
