@@ -152,3 +152,28 @@ def test_ate_rollout_executes_one_ensembled_action_per_policy_call():
     assert len(res.executed) <= 2 * toy_env.MAX_STEPS["reach"]
     if not res.success.any():
         assert len(res.executed) == 2 * toy_env.MAX_STEPS["reach"]
+
+
+# -- known answers, computed by hand ---------------------------------------------------------
+
+
+def test_known_answer_disagreement_is_the_gate_weighted_l1_distance_alg_1_line_5():
+    # horizons (1, 2), D = 2; step 0: both at weight 1/2, fused (2, 2), l1 distances 3 and 3 -> 3
+    per_h = torch.tensor([[[[1.0, 0.0], [9.0, 9.0]], [[3.0, 4.0], [5.0, 5.0]]]])  # [9, 9]: padded
+    alpha = torch.tensor([[[0.5, 0.0], [0.5, 1.0]]])
+    fused = torch.tensor([[[2.0, 2.0], [5.0, 5.0]]])
+    torch.testing.assert_close(disagreement(per_h, fused, alpha), torch.tensor([[3.0, 0.0]]))
+
+
+@pytest.mark.parametrize("d, expected", [
+    # threshold r * mean(d_1, d_2) = 1.5 * 2 = 3 (line 7). k = 3: 2 horizons >= m and 3.0 <= 3 (line 10,
+    # a tie passes); k = 4: 0.5 <= 3; k = 5: only h = 6 left, |H_5| = 1 < m: stop, K = 4
+    ([1.0, 3.0, 3.0, 0.5, 0.0, 0.0], 4),
+    # k = 3: 3.5 > 3: stop at once, K = n = 2 (a threshold from the largest of d_1, d_2 would pass it)
+    ([1.0, 3.0, 3.5, 0.0, 0.0, 0.0], 2),
+    # k = 3: 2.0 <= 3; k = 4: 3.1 > 3: stop, K = 3
+    ([1.0, 3.0, 2.0, 3.1, 0.0, 0.0], 3),
+])
+def test_known_answer_consensus_length_alg_1_lines_7_to_14(d, expected):
+    hs = (2, 4, 6)  # |H_k| = 3, 3, 2, 2, 1, 1 for k = 1 .. 6
+    assert consensus_length(torch.tensor([d]), hs, n=2, m=2, r=1.5).item() == expected

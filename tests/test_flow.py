@@ -67,3 +67,26 @@ def test_flow_errors_name_the_argument():
         euler_sample(lambda x, t: x, x, steps=0)
     with pytest.raises(ValueError, match="actions"):
         target_velocity(x, torch.full((2, 3, 1), float("inf")))
+
+
+# -- known answers, computed by hand ---------------------------------------------------------
+
+
+def test_known_answer_straight_path_eq_2_and_velocity_eq_3():
+    noise, actions = torch.tensor([[[2.0]]]), torch.tensor([[[6.0]]])
+    assert interpolate(noise, actions, torch.tensor([0.25])).item() == 3.0  # 0.75 * 2 + 0.25 * 6
+    assert target_velocity(noise, actions).item() == 4.0
+
+
+def test_known_answer_euler_steps_eq_5():
+    # dx/dtau = x from x = 1 in two steps of 1/2: 1 -> 1.5 -> 2.25
+    assert euler_sample(lambda x, tau: x, torch.ones(1, 1, 1), 2).item() == 2.25
+    # dx/dtau = tau, evaluated at tau = 0 and 1/2: 0 + 0 + 0.5 * 0.5 = 0.25
+    assert euler_sample(lambda x, tau: tau[:, None, None].expand_as(x), torch.zeros(1, 1, 1), 2).item() == 0.25
+
+
+def test_known_answer_training_time_median_and_embedding():
+    # the median of t ~ Beta(1.5, 1) is 0.5^(2/3) = 0.62996, so tau's is 1 - (0.999 * 0.62996 + 0.001) = 0.37067
+    assert sample_tau(40001, torch.Generator().manual_seed(1)).median().item() == pytest.approx(0.37067, abs=0.005)
+    # one frequency of period 4e-3: tau = 1e-3 is a quarter turn (sin 1, cos 0)
+    torch.testing.assert_close(time_embedding(torch.tensor([1e-3]), 2), torch.tensor([[1.0, 0.0]]), atol=1e-6, rtol=0)

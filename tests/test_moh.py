@@ -254,3 +254,50 @@ def test_shape_and_finiteness_errors_name_the_argument():
         per_horizon_loss(torch.zeros(1, 2, 4), hs)
     with pytest.raises(ValueError, match="lambda_ind"):
         implicit_step_weights(hs, -1.0)
+
+
+# -- known answers, computed by hand (one per equation, whatever hypothesis draws) -------------
+
+
+def test_known_answer_horizon_mask_and_active_counts_eq_10():
+    from moh import active_counts
+
+    assert horizon_mask((2, 4)).tolist() == [[True, True, False, False], [True, True, True, True]]
+    assert active_counts((1, 3, 3)).tolist() == [3, 2, 2]
+
+
+def test_known_answer_gate_softmax_eq_12_and_fusion_eq_13():
+    # horizons (1, 3): step 0 has both horizons, steps 1-2 only h = 3
+    logits = torch.tensor([[[0.0, 5.0, 5.0], [math.log(3.0), 7.0, -2.0]]])
+    alpha = gate_softmax(logits, (1, 3))
+    torch.testing.assert_close(alpha, torch.tensor([[[0.25, 0.0, 0.0], [0.75, 1.0, 1.0]]]))
+    per_h = torch.tensor([[[4.0, 99.0, 99.0], [8.0, 2.0, -1.0]]])[..., None]  # 99: padded, ignored
+    torch.testing.assert_close(fuse(per_h, alpha), torch.tensor([[[7.0], [2.0], [-1.0]]]))  # 0.25*4 + 0.75*8
+
+
+def test_known_answer_balance_loss_eq_14_to_16():
+    # horizons (1, 2, 3), one sample. Interval (0, 1]: usage (0.2, 0.3, 0.5), mean 1/3, unbiased
+    # variance 0.02333, CV^2 = 0.21; (1, 2]: usage (0.25, 0.75), variance 0.125, CV^2 = 0.5;
+    # (2, 3] has one active horizon and is skipped; L_bal = mean(0.21, 0.5) = 0.355 (Eq. 15).
+    alpha = torch.tensor([[[0.2, 0.0, 0.0], [0.3, 0.25, 0.0], [0.5, 0.75, 1.0]]])
+    assert balance_loss(alpha, (1, 2, 3)).item() == pytest.approx(0.355, abs=1e-6)
+    # the usage of Eq. (14) is a mean over the batch: (0.25, 0.75) and (0.5, 0.5) at step 0 give
+    # usage (0.375, 0.625), variance 0.03125 over mean^2 0.25: CV^2 = 0.125
+    two = torch.tensor([[[0.25, 0.0], [0.75, 1.0]], [[0.5, 0.0], [0.5, 1.0]]])
+    assert balance_loss(two, (1, 2)).item() == pytest.approx(0.125, abs=1e-6)
+
+
+def test_known_answer_per_horizon_loss_and_step_weights_eq_17():
+    err = torch.tensor([[[3.0, 100.0, 100.0], [1.0, 2.0, 6.0]]])[..., None]  # horizons (1, 3)
+    torch.testing.assert_close(per_horizon_loss(err, (1, 3)), torch.tensor([3.0, 3.0]))
+    # (2, 4): step weights 1/4 + (1/2 + 1/4, 1/2 + 1/4, 1/4, 1/4) = (1, 1, 0.5, 0.5), mean 0.75
+    torch.testing.assert_close(implicit_step_weights((2, 4)), torch.tensor([4 / 3, 4 / 3, 2 / 3, 2 / 3]))
+
+
+def test_known_answer_gate_head_is_a_bias_free_linear_map_without_noise_at_eval():
+    from moh import GateHead
+
+    gate = GateHead(2).eval()
+    with torch.no_grad():
+        gate.logit.weight.copy_(torch.tensor([[2.0, -1.0]]))
+    assert gate(torch.tensor([[3.0, 4.0]])).tolist() == [2.0]
