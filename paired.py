@@ -12,25 +12,41 @@ seeds, vary). Its variance is estimated as the sum of both one-way estimates,
 
     Var(d..) ~= var_s(d_s.) / S + var_e(d_.e) / E        (each with the unbiased n - 1 divisor)
 
-which for seeds and episodes crossed at random counts their interaction twice, so it errs on the
-wide side. The 95% interval is d.. +- t * sqrt(Var), with Student's t at the Welch-Satterthwaite
-degrees of freedom of that sum: with 3 training seeds and a large seed term, t is near 4.3, not
-1.96. With one training seed the seed term cannot be estimated and is left out: the interval
-then covers only the episodes (say so wherever it is shown). For the average over tasks the unit
-is (seed, episode index) with the difference averaged over the tasks. Two policies that agree on
-every one of n pairs get +- 3 / n (the rule of three) instead of a zero-width interval, and every
-interval is clipped to [-1, 1], where a difference of two rates lies.
+whose expectation, for seeds and episodes crossed at random (d = mu + u_s + v_e + w_se), is
+s_u^2 / S + s_v^2 / E + 2 s_w^2 / (S E): it counts the interaction twice, so it errs on the wide
+side. The 95% interval is d.. +- t * sqrt(Var) with Student's t at S - 1 degrees of freedom (the
+seed term's own; E - 1 if that is fewer). A Welch-Satterthwaite df, which this module used before,
+rests on the seed term's 2 df at three seeds and is itself random: seeds that happen to agree give
+a small variance *and* a large df, and simulated coverage fell to 0.90-0.95. With S - 1 df the
+interval keeps at least 95% in every crossed design simulated (seed-, episode- and
+interaction-dominated; Gaussian and logistic-binary outcomes; S = 3, 5, 20:
+`benchmarks/coverage.py`, docs/decisions.md), at a price where the episodes dominate: at 3 seeds
+the interval is up to t(2) / 1.97 = 2.2 times as wide as it needs to be, at 10 seeds 1.15, at 20
+seeds 1.06. With one training seed the seed term cannot be estimated and is left out: the interval
+then covers only the episodes, at E - 1 df (say so wherever it is shown). For the average over
+tasks the unit is (seed, episode index) with the difference averaged over the tasks. Two policies
+that agree on every one of n pairs get +- 3 / n (the rule of three) instead of a zero-width
+interval, and every interval is clipped to [-1, 1], where a difference of two rates lies.
+
+Verdicts read an interval against a margin delta fixed before the decisive runs (MARGIN, dated in
+docs/decisions.md): "level" when the interval lies inside (-delta, +delta), besides "held",
+"not held" and "undecided" (`verdict`).
 
 Shapes: S training seeds, E episodes, T tasks.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 
+MARGIN = 0.02
+"""delta: two success rates within 2 points of each other are "level" (fixed 2026-12-15, docs/decisions.md)."""
 
+
+@functools.lru_cache(maxsize=None)
 def t_quantile(p: float, df: float) -> float:
     """The p-quantile (p in (0.5, 1)) of Student's t with df > 0 degrees of freedom, by bisection on
     its CDF (Simpson's rule on the density; accurate to about 1e-6 for p <= 0.999)."""
@@ -57,6 +73,42 @@ def t_quantile(p: float, df: float) -> float:
     return (lo + hi) / 2
 
 
+def chi2_quantile(p: float, df: int) -> float:
+    """The p-quantile of the chi-square distribution with df degrees of freedom, by bisection on
+    its CDF (the regularized lower incomplete gamma function, summed as its power series)."""
+    if not 0 < p < 1 or not df > 0:
+        raise ValueError(f"p, df: expected p in (0, 1) and df > 0, got {p}, {df}")
+    k = df / 2
+
+    def cdf(x: float) -> float:
+        y, term, n = x / 2, 1 / k, 0
+        total = term
+        while term > total * 1e-13:
+            n += 1
+            term *= y / (k + n)
+            total += term
+        return total * math.exp(-y + k * math.log(y) - math.lgamma(k))
+
+    lo, hi = 1e-12, max(1.0, 4.0 * df)
+    while cdf(hi) < p:
+        hi *= 2
+    for _ in range(100):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if cdf(mid) < p else (lo, mid)
+    return (lo + hi) / 2
+
+
+def interval_parts(d) -> tuple[float, float, int]:
+    """The mean of d (S, E), its variance estimate (see the module docstring) and the degrees of
+    freedom of its t: S - 1 (at most E - 1) with several seeds, E - 1 with one."""
+    d = np.asarray(d, dtype=np.float64)
+    S, E = d.shape
+    var = d.mean(axis=0).var(ddof=1) / E  # episodes
+    if S > 1:
+        var += d.mean(axis=1).var(ddof=1) / S  # training seeds
+    return float(d.mean()), float(var), min(S - 1, E - 1) if S > 1 else E - 1
+
+
 def paired_difference(a, b) -> tuple[float, tuple[float, float]]:
     """Mean of a - b and its 95% interval (see the module docstring).
 
@@ -75,29 +127,35 @@ def paired_difference(a, b) -> tuple[float, tuple[float, float]]:
     d, pairs = a - b, a.size
     if d.ndim == 3:
         d = d.mean(axis=2)  # (S, E): the difference averaged over tasks
-    S, E = d.shape
-    mean = float(d.mean())
-    parts = [(d.mean(axis=0).var(ddof=1) / E, E - 1)]  # episodes
-    if S > 1:
-        parts.append((d.mean(axis=1).var(ddof=1) / S, S - 1))  # training seeds
-    var = sum(v for v, _ in parts)
-    if var > 0:
-        df = var**2 / sum(v**2 / k for v, k in parts if v > 0)  # Welch-Satterthwaite
-        half = t_quantile(0.975, df) * math.sqrt(var)
-    else:  # every pair alike: no variance to scale, so the rule of three bounds the unseen discordant pairs
-        half = 3.0 / pairs
+    mean, var, df = interval_parts(d)
+    # every pair alike: no variance to scale, so the rule of three bounds the unseen discordant pairs
+    half = t_quantile(0.975, df) * math.sqrt(var) if var > 0 else 3.0 / pairs
     return mean, (max(-1.0, mean - half), min(1.0, mean + half))  # a difference of rates lies in [-1, 1]
 
 
-def verdict(ci: tuple[float, float], claim_sign: int = 1) -> str:
-    """"held" if the interval lies on the claimed side of zero, "not held" if on the other side,
-    "undecided" if it includes zero. claim_sign: +1 if the claim says a > b, -1 if a < b."""
+VERDICTS = ("held", "not held", "level", "undecided")
+
+
+def verdict(ci: tuple[float, float], claim_sign: int = 1, kind: str = "superior", margin: float = MARGIN) -> str:
+    """A claim about a - b read off its 95% interval, with claim_sign +1 if the claim says a > b
+    (or a not below b), -1 if a < b; `margin` is delta.
+
+    - "superior" (a beats b): "held" if the interval lies on the claimed side of zero, "not held"
+      if on the other side, "level" if it lies inside (-delta, +delta), else "undecided";
+    - "non-inferior" (a is not below b by more than delta): "held" if its lower end is above
+      -delta, "not held" if its upper end is below -delta, else "undecided";
+    - "level" (a and b are equal within delta): "held" if the interval lies inside (-delta, +delta),
+      "not held" if it lies wholly outside it, else "undecided".
+    """
     lo, hi = sorted((ci[0] * claim_sign, ci[1] * claim_sign))
-    if lo > 0:
-        return "held"
-    if hi < 0:
-        return "not held"
-    return "undecided"
+    inside, outside = -margin < lo and hi < margin, lo > margin or hi < -margin
+    if kind == "superior":
+        return "held" if lo > 0 else "not held" if hi < 0 else "level" if inside else "undecided"
+    if kind == "non-inferior":
+        return "held" if lo > -margin else "not held" if hi < -margin else "undecided"
+    if kind == "level":
+        return "held" if inside else "not held" if outside else "undecided"
+    raise ValueError(f"kind: expected 'superior', 'non-inferior' or 'level', got {kind!r}")
 
 
 # ---------------------------------------------------------------------------------------
@@ -141,37 +199,50 @@ def best_against_worst(runs: list[dict], names: list[str], tasks: list[str]) -> 
     return out
 
 
-def plan_for_half_width(a, b, target: float = 0.02, max_seeds: int = 100,
-                        episode_factors=(1, 2, 4, 8)) -> tuple[int, int] | None:
+def variance_components(d) -> tuple[float, float, float]:
+    """(sigma_u^2, sigma_v^2, sigma_w^2) of the two-way table d (S >= 2, E) by the usual mean
+    squares: sigma_w^2 the residual mean square, sigma_u^2 = (MS_seeds - sigma_w^2) / E and
+    sigma_v^2 = (MS_episodes - sigma_w^2) / S, each at least 0."""
+    d = np.asarray(d, dtype=np.float64)
+    S, E = d.shape
+    row, col = d.mean(axis=1, keepdims=True), d.mean(axis=0, keepdims=True)
+    ms_w = float(((d - row - col + d.mean()) ** 2).sum() / ((S - 1) * (E - 1)))
+    return (max(0.0, (E * row.var(ddof=1) - ms_w) / E), max(0.0, (S * col.var(ddof=1) - ms_w) / S), ms_w)
+
+
+def plan_for_half_width(a, b, target: float = 0.02, max_seeds: int = 100, episode_factors=(1, 2, 4, 8),
+                        seed_scale: float = 1.0) -> tuple[int, int] | None:
     """(training seeds, episodes per task) that would bring the 95% half-width of mean(a - b) to
     `target`: the fewest seeds at the fewest episodes (the measured count times 1, 2, 4 or 8).
 
-    The variance components come from the two-way table d[s, e] (S >= 2 seeds) by the usual
-    mean squares: sigma_w^2 = the residual mean square, sigma_u^2 = (MS_seeds - sigma_w^2) / E,
-    sigma_v^2 = (MS_episodes - sigma_w^2) / S (each at least 0); at S' seeds and E' episodes the
-    estimator of this module then has the seed part (sigma_u^2 + sigma_w^2 / E') / S' and the
-    episode part (sigma_v^2 + sigma_w^2 / S') / E', combined as in `paired_difference`.
-    None if no plan up to max_seeds and 8 times the episodes reaches the target."""
+    The variance components come from this run (`variance_components`, S >= 2 seeds); at S'
+    seeds and E' episodes the estimator of this module then has the seed part
+    (sigma_u^2 + sigma_w^2 / E') / S' and the episode part (sigma_v^2 + sigma_w^2 / S') / E', at
+    S' - 1 df. `seed_scale` multiplies sigma_u^2, for `plan_range`. None if no plan up to
+    max_seeds and 8 times the episodes reaches the target."""
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     d = a - b if a.ndim == 2 else (a - b).mean(axis=2)
     S, E = d.shape
     if S < 2:
         raise ValueError(f"a: expected outcomes of at least 2 training seeds to size the seed term, got {S}")
-    row, col = d.mean(axis=1, keepdims=True), d.mean(axis=0, keepdims=True)
-    ms_w = ((d - row - col + d.mean()) ** 2).sum() / ((S - 1) * (E - 1))
-    var_u = max(0.0, (E * row.var(ddof=1) - ms_w) / E)
-    var_v = max(0.0, (S * col.var(ddof=1) - ms_w) / S)
+    var_u, var_v, ms_w = variance_components(d)
+    var_u *= seed_scale
     for factor in episode_factors:
         E2 = E * factor
         for S2 in range(2, max_seeds + 1):
-            parts = [((var_u + ms_w / E2) / S2, S2 - 1), ((var_v + ms_w / S2) / E2, E2 - 1)]
-            var = sum(v for v, _ in parts)
-            if var == 0:
-                return S2, E2
-            df = var**2 / sum(v**2 / k for v, k in parts if v > 0)
-            if t_quantile(0.975, df) * math.sqrt(var) <= target:
+            var = (var_u + ms_w / E2) / S2 + (var_v + ms_w / S2) / E2
+            if t_quantile(0.975, min(S2 - 1, E2 - 1)) * math.sqrt(var) <= target:
                 return S2, E2
     return None
+
+
+def plan_range(a, b, target: float = 0.02, **kwargs) -> tuple[tuple[int, int] | None, ...]:
+    """`plan_for_half_width` at the seed variance's estimate and at the ends of its 95% interval
+    (chi-square with S - 1 df): how soft the plan is. With 3 seeds that interval runs from 0.27 to
+    39 times the estimate, so the plan is a rough guide, not a promise. (low, estimate, high)."""
+    S = np.asarray(a).shape[0]
+    factors = ((S - 1) / chi2_quantile(0.975, S - 1), 1.0, (S - 1) / chi2_quantile(0.025, S - 1))
+    return tuple(plan_for_half_width(a, b, target, seed_scale=f, **kwargs) for f in factors)
 
 
 def fixed_runs(results: dict, name: str, study: str | None = None) -> list[dict]:

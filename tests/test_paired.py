@@ -3,6 +3,8 @@ intervals, against a slow loop reference, on cases with a known answer, and by s
 (the interval covers a known true difference at least 95% of the time)."""
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,6 +12,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import paired
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 
 def slow_paired_difference(a, b):
@@ -25,7 +29,7 @@ def slow_paired_difference(a, b):
         parts.append((sum((x - mean) ** 2 for x in per_seed) / (S - 1) / S, S - 1))
     var = sum(v for v, _ in parts)
     if var > 0:
-        df = var * var / sum(v * v / k for v, k in parts if v > 0)
+        df = min(S - 1, E - 1) if S > 1 else E - 1  # the seed term's own df
         half = paired.t_quantile(0.975, df) * math.sqrt(var)
     else:
         half = 3 / (S * E * len(a[0][0]))
@@ -91,24 +95,55 @@ def test_several_seeds_add_the_seed_spread_to_the_interval():
     assert paired.paired_difference(a[:1], b[:1]) == (1.0, (1 - 3 / 20, 1.0))
 
 
-def test_the_interval_covers_the_true_difference_at_least_95_percent_of_the_time():
-    rng = np.random.default_rng(1)
-    S, E, delta, covered, reps = 3, 60, 0.05, 0, 300
-    for _ in range(reps):
-        base = rng.uniform(0.2, 0.8, E)  # each episode's difficulty, shared by both policies
-        seed_effect = rng.normal(0.0, 0.04, (S, 1))  # how good this training seed of a turned out
-        u = rng.random((S, E))  # common random numbers: the same episode is hard for both
-        a = (u < base + delta + seed_effect).astype(float)
-        b = (u < base).astype(float)
-        _, (lo, hi) = paired.paired_difference(a, b)
-        covered += lo <= delta <= hi
-    assert covered / reps >= 0.93, covered / reps
+def test_the_variance_estimate_counts_the_seeds_the_episodes_and_twice_their_interaction():
+    """E[var_s(d_s.) / S + var_e(d_.e) / E] = s_u^2 / S + s_v^2 / E + 2 s_w^2 / (S E) in a crossed
+    design; dropping either term (or the interaction's double count) misses it."""
+    rng = np.random.default_rng(4)
+    S, E, (su, sv, sw) = 4, 30, (0.3, 0.2, 0.5)
+    estimates = [paired.interval_parts(rng.normal(0, su, (S, 1)) + rng.normal(0, sv, (1, E))
+                                       + rng.normal(0, sw, (S, E)))[1] for _ in range(4000)]
+    expected = su**2 / S + sv**2 / E + 2 * sw**2 / (S * E)
+    assert np.mean(estimates) == pytest.approx(expected, rel=0.04)
 
 
-@pytest.mark.parametrize("ci, sign, expected", [((0.01, 0.05), 1, "held"), ((-0.05, -0.01), 1, "not held"),
-                                                ((-0.01, 0.05), 1, "undecided"), ((-0.05, -0.01), -1, "held")])
-def test_verdict_reads_the_interval_against_the_claimed_sign(ci, sign, expected):
-    assert paired.verdict(ci, sign) == expected
+def test_the_degrees_of_freedom_are_the_seed_terms_own():
+    d = np.random.default_rng(5).normal(size=(3, 40))
+    assert paired.interval_parts(d)[2] == 2 and paired.interval_parts(d[:1])[2] == 39
+    assert paired.interval_parts(np.zeros((20, 5)))[2] == 4  # never more than the episodes give
+
+
+@pytest.mark.parametrize("outcome, regime", [("binary", "seed-dominated"), ("gaussian", "episode-dominated"),
+                                             ("binary", "interaction-dominated")])
+def test_the_interval_covers_the_true_difference_over_many_rng_seeds(outcome, regime):
+    """Three seeds, the hardest case (benchmarks/coverage.py simulates every regime at 3, 5 and 20
+    seeds). In the seed-dominated design a normal quantile covers about 83 %, a Welch-Satterthwaite
+    df about 92 %; in the episode-dominated one an interval without the episode term collapses."""
+    from coverage import coverage, module_interval
+
+    cov = coverage(outcome, regime, S=3, E=60, reps=60, rng_seeds=range(25), methods={"m": module_interval})["m"]
+    assert cov >= 0.94, f"{outcome} {regime}: {cov:.3f}"
+
+
+@pytest.mark.parametrize("ci, sign, kind, expected", [
+    ((0.01, 0.05), 1, "superior", "held"), ((-0.05, -0.01), 1, "superior", "not held"),
+    ((-0.01, 0.05), 1, "superior", "undecided"), ((-0.05, -0.01), -1, "superior", "held"),
+    ((-0.015, 0.019), 1, "superior", "level"), ((-0.015, 0.021), 1, "superior", "undecided"),
+    ((-0.019, 0.3), 1, "non-inferior", "held"), ((-0.3, -0.021), 1, "non-inferior", "not held"),
+    ((-0.3, -0.01), 1, "non-inferior", "undecided"), ((-0.3, 0.019), -1, "non-inferior", "held"),
+    ((-0.01, 0.01), 1, "level", "held"), ((0.03, 0.05), 1, "level", "not held"),
+    ((0.01, 0.05), 1, "level", "undecided")])
+def test_verdict_reads_the_interval_against_the_claim_and_the_margin(ci, sign, kind, expected):
+    assert paired.verdict(ci, sign, kind, margin=0.02) == expected
+
+
+def test_chi2_quantile_matches_the_tables_and_a_plan_says_how_soft_it_is():
+    for p, df, expected in ((0.025, 2, 0.0506), (0.975, 2, 7.3778), (0.975, 9, 19.0228), (0.025, 19, 8.9065)):
+        assert paired.chi2_quantile(p, df) == pytest.approx(expected, abs=2e-4)
+    rng = np.random.default_rng(2)
+    u = rng.random((3, 400))
+    a = np.stack([(u[s] < p).astype(float) for s, p in enumerate((0.1, 0.2, 0.3))])
+    low, mid, high = paired.plan_range(a, np.zeros_like(a), target=0.05)
+    assert low[0] <= mid[0] and (high is None or high[0] >= mid[0]), "the seed variance's 95 % range brackets the plan"
 
 
 @pytest.mark.parametrize("a, b, message", [(np.ones((2, 3)), np.ones((2, 4)), "same shape"),
@@ -137,7 +172,7 @@ def test_a_plan_adds_episodes_where_the_episodes_are_the_noise():
     v = rng.choice([1.0, 0.0, -1.0], size=50, p=[0.3, 0.5, 0.2])
     a, b = np.tile(v > 0, (3, 1)).astype(float), np.tile(v < 0, (3, 1)).astype(float)
     seeds, episodes = paired.plan_for_half_width(a, b, target=0.1)
-    assert seeds == 2 and episodes > 50
+    assert episodes > 50
     # independent coin flips: seeds and episodes are interchangeable, so the fewest episodes are kept
     a, b = (rng.random((3, 50)) < 0.5).astype(float), (rng.random((3, 50)) < 0.5).astype(float)
     seeds, episodes = paired.plan_for_half_width(a, b, target=0.1)
