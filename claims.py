@@ -2,10 +2,12 @@
 
 Reading order: last, with `report.py`; nothing here is the method. Each claim of arXiv 2511.19433
 that the toy can test becomes a paired difference of success (`paired.py`) between two policies
-evaluated on the same episodes, with the sign the paper claims, the paper's own number, and a
-verdict: "held" when the 95% interval lies on the claimed side of zero, "not held" when it lies
-on the other side, "undecided" when it contains zero. A claim that needs a study the run did
-not include says which command would decide it.
+evaluated on the same episodes, with the direction the paper claims, the paper's own number, and
+a verdict read off the 95% interval against the margin delta (`paired.MARGIN`, fixed before the
+decisive runs): "held", "not held", "level" (inside +-delta) or "undecided" (`paired.verdict`).
+These rows are the pre-named primary comparisons; every other interval on the pages is
+exploratory, and no verdict is read off a task a claim does not name. A claim that needs a study
+the run did not include says which command would decide it.
 """
 
 from __future__ import annotations
@@ -13,167 +15,220 @@ from __future__ import annotations
 import numpy as np
 
 import paired
+import provenance
 
-# (id, claim, a, b, task, claimed sign of a - b, the paper's number). C1-C4 come from the default
-# run (train_toy.py); C5-C8 from `--study` results. The paper's numbers: Table horizon_study and
-# Table 1 (pi0.5, LIBERO), Table ablation_horizon_gap, section "Effect of Dynamic Inference",
-# Table ablation_fusion, Table temporal_ensemble, Table l1_error.
+DENSE, BASELINE, MATCHED = "MoH{3..30}", "H=30", "MoH{3..30} fixed 10"
+
+# (id, claim, a, b, task, claimed sign of a - b, kind of claim, the paper's number). C1-C4 come from
+# the default run (train_toy.py); C5-C8 from `--study` results. The paper's numbers: Table
+# horizon_study and Table 1 (pi0.5, LIBERO), Table ablation_horizon_gap, section "Effect of Dynamic
+# Inference" (its baseline is the single-horizon pi0.5 at H_max = 30), Table ablation_fusion,
+# Table temporal_ensemble, Table l1_error.
 DEFAULT_CLAIMS = [
-    ("C1a", "short horizon wins on the shortest task", "H=10", "H=30", "reach", +1,
+    ("C1a", "short horizon wins on the shortest task", "H=10", "H=30", "reach", +1, "superior",
      "Spatial: H=10 − H=30 = +0.2"),
-    ("C1b", "long horizon wins on the longest task", "H=30", "H=10", "push-park", +1,
+    ("C1b", "long horizon wins on the longest task", "H=30", "H=10", "push-park", +1, "superior",
      "Long: H=30 − H=10 = +3.0"),
     ("C2", "MoH{10,20,30} beats every single horizon (the best one shown)", "MoH{10,20,30}", "best single",
-     "average", +1, "98.3 − 97.7 (H=30) = +0.6"),
-    ("C3", "dense MoH{3..30} beats MoH{10,20,30}", "MoH{3..30}", "MoH{10,20,30}", "average", +1,
+     "average", +1, "superior", "98.3 − 97.7 (H=30) = +0.6"),
+    ("C3", "dense MoH{3..30} beats MoH{10,20,30}", DENSE, "MoH{10,20,30}", "average", +1, "superior",
      "d=3 99.0 − d=10 98.3 = +0.7"),
-    ("C4", "dynamic inference (largest r) is not below fixed execution", "dynamic", "MoH{3..30}", "average", 0,
-     "2.5× throughput, still above the baseline"),
+    ("C4", "dynamic inference (largest r) is not below the single-horizon baseline", "dynamic", BASELINE,
+     "average", +1, "non-inferior", "2.5× throughput, still above the baseline"),
+    ("C4b", "dynamic inference (largest r) beats fixed execution of about its throughput", "dynamic", MATCHED,
+     "average", +1, "superior", "dynamic above fixed prefixes at every throughput (Fig. dynamic)"),
 ]
-STUDY_CLAIMS = [  # C5 is read as "every ablation row below the full MoH" (the order's strongest part)
+STUDY_CLAIMS = [
     ("C5", "ablation order: full MoH > no L_bal > average fusion > reweighting > identical ≈ baseline",
      "ablations", "99.0 > 98.5 > 98.4 > 98.1 > 97.9 ≈ 97.7"),
     ("C6", "ATE hurts the longest task", "ate", "Long: 95.4 → 90.6"),
     ("C7", "the executed actions' error grows with the horizon", "l1-error", "Table l1_error"),
     ("C8", "MoH helps π_reg too", "regression", "95.2 → 96.4"),
 ]
-NON_INFERIORITY = 0.02  # C4: "not below" is held when the interval's lower end is above -2 points
+# C5's order, read pair by pair (the rows of studies.ABLATIONS), then identical ≈ baseline.
+C5_ORDER = ["+MoH (full)", "+MoH without L_bal", "+MoH, average fusion", "+loss reweighting, no MoH",
+            "+MoH, 10 identical horizons (all 30)"]
+C5_LEVEL = ("+MoH, 10 identical horizons (all 30)", "baseline H=30")
 
 
-def default_comparisons(runs: list[dict], tasks: list[str]) -> list[dict]:
-    """A default run's paired comparisons: every MoH set against every single horizon and the
-    dense set against the sparse one, the best single horizon against the worst on each task,
-    dynamic inference at each r against fixed execution (for the policies the run has)."""
-    fixed = list(dict.fromkeys(r["name"] for r in runs if r["execution"] == "fixed"))
+def default_comparisons(runs: list[dict], tasks: list[str], n_exec: int) -> list[dict]:
+    """A default run's paired comparisons (exploratory beside the claims): every MoH set against
+    every single horizon and the dense set against the sparse one, all with fixed execution of
+    n_exec; the best single horizon against the worst on each task; dynamic inference at each r
+    against fixed execution of n_exec, of about its throughput, and the baseline."""
+    fixed = list(dict.fromkeys(r["name"] for r in runs if r["execution"] == "fixed" and r["n_exec"] == n_exec))
     singles = [n for n in fixed if len(next(r for r in runs if r["name"] == n)["horizons"]) == 1]
     mixtures = [n for n in fixed if n not in singles]
     out = [c for m in mixtures for s in singles for c in paired.compare(runs, m, s, tasks)]
-    if {"MoH{3..30}", "MoH{10,20,30}"} <= set(mixtures):
-        out += paired.compare(runs, "MoH{3..30}", "MoH{10,20,30}", tasks)
+    if {DENSE, "MoH{10,20,30}"} <= set(mixtures):
+        out += paired.compare(runs, DENSE, "MoH{10,20,30}", tasks)
     if len(singles) > 1:
         out += paired.best_against_worst(runs, singles, tasks)
-    dynamic = list(dict.fromkeys(r["name"] for r in runs if r["execution"] == "dynamic"))
-    return out + [c for name in dynamic for c in paired.compare(runs, name, "MoH{3..30}", tasks)]
+    names = {r["name"] for r in runs}
+    for name in dict.fromkeys(r["name"] for r in runs if r["execution"] == "dynamic"):
+        out += [c for b in (DENSE, MATCHED, BASELINE) if b in names for c in paired.compare(runs, name, b, tasks)]
+    return out
+
+
+NEEDED = ("H=10", "H=20", "H=30", "MoH{10,20,30}", DENSE, MATCHED)
+
+
+def missing_for_claims(result: dict) -> list[str]:
+    """What C1-C4 need that this default run lacks: its five policies with dynamic inference and
+    the fixed-10 run of MoH{3..30}, on the toy's tasks ([] if it has everything)."""
+    names = {r["name"] for r in result["runs"]}
+    missing = [n for n in NEEDED if n not in names]
+    if not any(r["execution"] == "dynamic" for r in result["runs"]):
+        missing.append("dynamic inference")
+    tasks = {*result["tasks"], "average"}
+    missing += [f"task {t}" for t in dict.fromkeys(row[4] for row in DEFAULT_CLAIMS) if t not in tasks]
+    return missing
 
 
 def decidable(result: dict) -> bool:
-    """Whether the run has every policy and task C1-C4 compare (the default run's five policies,
-    with dynamic inference, on the toy's tasks)."""
-    names, tasks = {r["name"] for r in result["runs"]}, {*result["tasks"], "average"}
-    if any(row[4] not in tasks for row in DEFAULT_CLAIMS):  # the claims name the toy's tasks
-        return False
-    return {"H=10", "H=20", "H=30", "MoH{10,20,30}", "MoH{3..30}"} <= names and any(
-        r["execution"] == "dynamic" for r in result["runs"])
+    return not missing_for_claims(result)
 
 
-def _best_single(runs: list[dict]) -> str:
-    singles = {r["name"] for r in runs if len(r["horizons"]) == 1 and r["execution"] == "fixed"}
+def _best_single(runs: list[dict], n_exec: int) -> str:
+    singles = {r["name"] for r in runs if len(r["horizons"]) == 1 and r["execution"] == "fixed"
+               and r["n_exec"] == n_exec}
     return max(sorted(singles), key=lambda n: np.mean([r["avg_success"] for r in runs if r["name"] == n]))
 
 
 def default_claims(result: dict) -> list[dict]:
     """C1-C4 decided on a default run's results.json (any number of training seeds)."""
-    runs, tasks, rows = result["runs"], result["tasks"], []
+    runs, tasks, rows, n_exec = result["runs"], result["tasks"], [], result["config"]["n_exec"]
     dynamic = [r for r in runs if r["execution"] == "dynamic"]
-    for cid, claim, a, b, task, sign, paper in DEFAULT_CLAIMS:
+    throughput = lambda name: np.mean([r["throughput"] for r in runs if r["name"] == name])  # noqa: E731
+    for cid, claim, a, b, task, sign, kind, paper in DEFAULT_CLAIMS:
         if b == "best single":
-            b = _best_single(runs)
+            b = _best_single(runs, n_exec)
         if a == "dynamic":
             r_max = max(r["r"] for r in dynamic)
             a = next(r["name"] for r in dynamic if r["r"] == r_max)
+            claim = f"{claim} (throughput {throughput(a):.1f} against {throughput(b):.0f})"
         (c,) = paired.compare(runs, a, b, tasks, only=[task])
-        if sign == 0:  # non-inferiority
-            verdict = ("held" if c["ci95"][0] > -NON_INFERIORITY else
-                       "not held" if c["ci95"][1] < 0 else "undecided")
-            thr = np.mean([r["throughput"] for r in runs if r["name"] == a])
-            claim = f"{claim} (throughput {thr:.1f} against 5; margin −{100 * NON_INFERIORITY:.0f} points)"
-        else:
-            verdict = paired.verdict(c["ci95"], sign)
-        rows.append({"id": cid, "claim": claim, "paper": paper, **c, "verdict": verdict})
+        rows.append({"id": cid, "claim": claim, "paper": paper, "kind": kind, "sign": sign, **c,
+                     "verdict": paired.verdict(c["ci95"], sign, kind)})
     return rows
 
 
-def evidence_needed(result: dict, row: dict, half_width: float = 0.02) -> str:
-    """The training seeds (and episodes per task) that would bring this claim's interval to
-    +-half_width, sized on this run's variance components (it needs >= 2 seeds)."""
-    if len(result["config"]["seeds"]) < 2:
+def evidence_needed(runs: list[dict], tasks: list[str], row: dict, half_width: float = paired.MARGIN / 2) -> str:
+    """For a row its seeds leave undecided: the training seeds (and episodes per task) that would
+    bring its interval to +-half_width on this run's variance components, and how soft that is
+    (the plan at the ends of the seed variance's 95% interval)."""
+    if row["verdict"] not in ("undecided",):
+        return "—"
+    (seeds, a), (_, b) = paired.outcomes(runs, row["a"], tasks), paired.outcomes(runs, row["b"], tasks)
+    if len(seeds) < 2:
         return "needs a run of >= 2 seeds to estimate"
-    tasks = result["tasks"]
-    (_, a), (_, b) = paired.outcomes(result["runs"], row["a"], tasks), paired.outcomes(result["runs"], row["b"], tasks)
     if row["task"] != "average":
         a, b = a[..., tasks.index(row["task"])], b[..., tasks.index(row["task"])]
-    plan = paired.plan_for_half_width(a, b, half_width)
-    if plan is None:
-        return "over 100 seeds even at 8 times the episodes"
-    seeds, episodes = plan
-    return f"{seeds} seeds" + ("" if episodes == a.shape[1] else f" × {episodes} episodes")
+    if not (a - b).any():
+        return "no difference observed on any episode: cannot be sized"
+    say = lambda plan: ("over 100" if plan is None else  # noqa: E731
+                        f"{plan[0]}" + ("" if plan[1] == a.shape[1] else f" × {plan[1]} episodes"))
+    low, mid, high = paired.plan_range(a, b, half_width)
+    return f"{say(mid)} seeds (95 % range of the seed variance: {say(low)} to {say(high)})"
 
 
-def _find(comparisons: list[dict], a: str, b: str, task: str) -> dict:
-    return next(c for c in comparisons if c["a"] == a and c["b"] == b and c["task"] == task)
+def _pts(c: dict) -> str:
+    return f"{100 * c['diff']:+.1f} [{100 * c['ci95'][0]:+.1f}, {100 * c['ci95'][1]:+.1f}]"
 
 
 def _combined(verdicts: list[str]) -> str:
-    """A claim made of several comparisons holds only if each part holds."""
-    return "not held" if "not held" in verdicts else "held" if all(v == "held" for v in verdicts) else "undecided"
+    """A claim made of several comparisons: held only if every part holds, not held if one is
+    not held, level if every part is held or level, else undecided."""
+    if "not held" in verdicts:
+        return "not held"
+    if all(v == "held" for v in verdicts):
+        return "held"
+    return "level" if all(v in ("held", "level") for v in verdicts) else "undecided"
 
 
 def study_claims(studies: dict) -> dict[str, dict]:
-    """C5, C6 and C8 decided on a `--study` results.json's comparisons, C7 on its l1 errors (a
+    """C5, C6 and C8 decided on a `--study` results.json's runs, C7 on its l1 errors (a
     t-interval over training seeds of the per-seed H=30 - H=10 error on held-out demonstrations,
     averaged over the tasks); each only where its study ran. id -> {"ours", "verdict"}."""
-    rows, pts = {}, lambda c: f"{100 * c['diff']:+.1f} [{100 * c['ci95'][0]:+.1f}, {100 * c['ci95'][1]:+.1f}]"
+    rows = {}
     if "ablations" in studies:
-        comps = studies["ablations"]["comparisons"]
-        full = comps[0]["b"]  # every row is compared with the full MoH
-        parts = [_find(comps, a, full, "average") for a in dict.fromkeys(c["a"] for c in comps)]
-        rows["C5"] = {"ours": "; ".join(f"{c['a']} − full: {pts(c)}" for c in parts),
-                      "verdict": _combined([paired.verdict(c["ci95"], -1) for c in parts])}
+        runs = studies["ablations"]["runs"]
+        tasks = list(runs[0]["outcomes"])
+        order = [(a, b, "superior") for a, b in zip(C5_ORDER, C5_ORDER[1:])] + [(*C5_LEVEL, "level")]
+        parts = [(paired.compare(runs, a, b, tasks, only=["average"])[0], kind) for a, b, kind in order]
+        verdicts = [paired.verdict(c["ci95"], +1, kind) for c, kind in parts]
+        rows["C5"] = {"ours": "; ".join(f"{c['a']} − {c['b']}: {_pts(c)} ({v})" for (c, _), v in zip(parts, verdicts)),
+                      "verdict": _combined(verdicts)}
     if "ate" in studies:
-        c = _find(studies["ate"]["comparisons"], "baseline H=30 + ATE", "baseline H=30", "push-park")
-        rows["C6"] = {"ours": f"H=30 + ATE − H=30 on push-park: {pts(c)}", "verdict": paired.verdict(c["ci95"], -1)}
+        runs = studies["ate"]["runs"]
+        (c,) = paired.compare(runs, "baseline H=30 + ATE", "baseline H=30", list(runs[0]["outcomes"]), only=["push-park"])
+        rows["C6"] = {"ours": f"H=30 + ATE − H=30 on push-park: {_pts(c)}", "verdict": paired.verdict(c["ci95"], -1)}
     if "l1-error" in studies:
         err = {(r["name"], r["split"]): np.mean(list(r["l1_cm"].values()), axis=0) for r in studies["l1-error"]["rows"]}
         d = err["H=30", "held-out"] - err["H=10", "held-out"]  # cm, one per training seed
         half = paired.t_quantile(0.975, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d)) if len(d) > 1 else np.inf
         ci = (d.mean() - half, d.mean() + half)
         rows["C7"] = {"ours": f"l1 error of the first 5 actions, H=30 − H=10, held-out: {d.mean():+.2f} cm "
-                              f"[{ci[0]:+.2f}, {ci[1]:+.2f}]", "verdict": paired.verdict(ci, +1)}
+                              f"[{ci[0]:+.2f}, {ci[1]:+.2f}]", "verdict": paired.verdict(ci, +1, margin=0.0)}
     if "regression" in studies:
-        parts = [c for c in studies["regression"]["comparisons"] if c["task"] == "average"]
-        rows["C8"] = {"ours": "; ".join(f"{c['a']} − {c['b']}: {pts(c)}" for c in parts),
-                      "verdict": _combined([paired.verdict(c["ci95"], +1) for c in parts])}
+        runs = studies["regression"]["runs"]
+        tasks = list(runs[0]["outcomes"])
+        parts = [paired.compare(runs, "pi_reg MoH{3..30}", b, tasks, only=["average"])[0]
+                 for b in ("pi_reg H=10", "pi_reg H=30")]
+        verdicts = [paired.verdict(c["ci95"], +1) for c in parts]
+        rows["C8"] = {"ours": "; ".join(f"{c['a']} − {c['b']}: {_pts(c)} ({v})" for c, v in zip(parts, verdicts)),
+                      "verdict": _combined(verdicts)}
     return rows
 
 
-def claims_markdown(result: dict, studies: dict | None = None) -> str:
+def claims_markdown(result: dict, studies_result: dict | None = None) -> str:
     """The Claims table: the paper's claim, its number, ours with the 95% interval, the verdict,
-    and the evidence (seeds, episodes) that an interval of +-2 points would take."""
-    seeds = result["config"]["seeds"]
-    lines = ["| | claim | paper | ours: a − b, points [95% interval] | verdict | evidence for ±2 points |",
-             "| --- | --- | --- | --- | --- | --- |"]
+    and, for an undecided row, the evidence (seeds, episodes) an interval of +-delta/2 would take.
+    `studies_result` is a `--study` run's results.json on the same episodes and config."""
+    cfg = result["config"]
+    delta = 100 * paired.MARGIN
+    lines = ["| | claim | paper | ours: a − b, points [95% interval] | verdict | seeds for ±"
+             f"{delta / 2:.0f} point |", "| --- | --- | --- | --- | --- | --- |"]
     for row in default_claims(result):
-        ours = (f"{row['a']} − {row['b']} on {row['task']}: {100 * row['diff']:+.1f} "
-                f"[{100 * row['ci95'][0]:+.1f}, {100 * row['ci95'][1]:+.1f}]")
+        ours = f"{row['a']} − {row['b']} on {row['task']}: {_pts(row)}"
         lines.append(f"| {row['id']} | {row['claim']} | {row['paper']} | {ours} | **{row['verdict']}** | "
-                     f"{evidence_needed(result, row)} |")
-    decided = study_claims(studies or {})
+                     f"{evidence_needed(result['runs'], result['tasks'], row)} |")
+    decided = study_claims(studies_result["studies"] if studies_result else {})
     for cid, claim, study, paper in STUDY_CLAIMS:
         row = decided.get(cid)
         lines.append(f"| {cid} | {claim} | {paper} | {row['ours']} | **{row['verdict']}** | — |" if row else
                      f"| {cid} | {claim} | {paper} | not decided by this run: `--study {study}` | — | — |")
-    spread = "episodes only (one training seed)" if len(seeds) == 1 else f"{len(seeds)} training seeds and the episodes"
-    return ("\n".join(lines) + f"\n\nTraining seeds {seeds}, {result['config']['episodes_per_task']} episodes per "
-            f"task; intervals over {spread} (`paired.py`).\n")
+
+    def spread(c: dict) -> str:
+        seeds = c["seeds"]
+        return (f"training seed {seeds}, episodes only" if len(seeds) == 1
+                else f"{len(seeds)} training seeds ({seeds[0]}–{seeds[-1]}) and the episodes")
+
+    source = f"C1–C4: {spread(cfg)}"
+    if studies_result:
+        source += f"; C5–C8: {spread(studies_result['config'])}"
+    return ("\n".join(lines) + f"\n\n{cfg['episodes_per_task']} episodes per task from seed {cfg['eval_seed']}; "
+            f"intervals over {source} (`paired.py`); δ = {delta:.0f} points: **level** means the interval lies "
+            "inside ±δ (for C5's last part, equality is the claim). These are the pre-named primary comparisons; "
+            "every other interval on the pages is exploratory.\n")
 
 
 if __name__ == "__main__":
-    import json
     import sys
-    from pathlib import Path
 
-    if len(sys.argv) not in (2, 3) or not all(Path(f).is_file() for f in sys.argv[1:]):
+    if len(sys.argv) not in (2, 3):
         raise SystemExit("usage: python claims.py RESULTS_JSON [STUDIES_JSON]  (a default run's results.json and, "
-                         "for C5-C8, a --study run's on the same episodes; prints the Claims table)")
-    studies = json.loads(Path(sys.argv[2]).read_text())["studies"] if len(sys.argv) == 3 else None
-    print(claims_markdown(json.loads(Path(sys.argv[1]).read_text()), studies), end="")
+                         "for C5-C8, a --study run's with the same config and episodes; prints the Claims table)")
+    try:
+        result = provenance.load(sys.argv[1], "runs")
+        studies_result = provenance.load(sys.argv[2], "studies") if len(sys.argv) == 3 else None
+        missing = missing_for_claims(result)
+        if missing:
+            raise ValueError(f"{sys.argv[1]}: C1-C4 need the default run's policies on the toy's tasks; it lacks "
+                             + ", ".join(missing))
+        if studies_result:
+            provenance.require_comparable([(sys.argv[1], result), (sys.argv[2], studies_result)],
+                                          ("benchmark", "episodes", "protocol", "training", "code"))
+        print(claims_markdown(result, studies_result), end="")
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None

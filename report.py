@@ -93,11 +93,18 @@ def expert_table(expert: dict[str, float], n: int) -> str:
     return "\n".join(lines)
 
 
+def main_and_dense(runs: list[dict], n_exec: int) -> tuple[list[dict], list[dict]]:
+    """The runs of the main table (fixed execution of n_exec) and of the dense MoH's table
+    (MoH{3..30} with fixed execution of any length, and dynamic inference)."""
+    fixed = [r for r in runs if r["execution"] == "fixed" and r["n_exec"] == n_exec]
+    dense = [r for r in runs if r["execution"] == "dynamic" or r["name"].startswith("MoH{3..30}")]
+    return fixed, dense
+
+
 def default_run_markdown(result: dict) -> str:
     """results.md of the default run: success tables, paired comparisons, experts, time by phase."""
     cfg, tasks, runs = result["config"], result["tasks"], result["runs"]
-    fixed = [r for r in runs if r["execution"] == "fixed"]
-    dense = [r for r in runs if r["execution"] == "dynamic" or r["name"] == "MoH{3..30}"]
+    fixed, dense = main_and_dense(runs, cfg["n_exec"])
     seeds, n = cfg["seeds"], cfg["episodes_per_task"]
     spread = ("over episodes only: one training seed cannot show the seed-to-seed spread" if len(seeds) == 1
               else f"over {len(seeds)} training seeds and the episodes")
@@ -124,11 +131,11 @@ def write_default_run(result: dict, files: "ResultSet", phases: "Phases", t_star
     """The default run's figures, results.md and results.json into `files`; returns results.md.
     `suite` draws the tasks' figure (the toy's by default)."""
     runs, tasks, dense = result["runs"], result["tasks"], "MoH{3..30}"
+    fixed, dense_runs = main_and_dense(runs, result["config"]["n_exec"])
     with phases("figures"):
-        horizon_figure([r for r in runs if r["execution"] == "fixed"], tasks, files.path("fig_horizons.png"))
+        horizon_figure(fixed, tasks, files.path("fig_horizons.png"))
         if any(r["execution"] == "dynamic" for r in runs):
-            dynamic_figure([r for r in runs if r["execution"] == "dynamic" or r["name"] == dense],
-                           files.path("fig_dynamic.png"))
+            dynamic_figure(dense_runs, files.path("fig_dynamic.png"))
         if dense in result["gate_weights"]:
             horizons = next(r["horizons"] for r in runs if r["name"] == dense)
             gate_figure(result["gate_weights"][dense], horizons, files.path("fig_gate_weights.png"))

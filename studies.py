@@ -40,6 +40,7 @@ import torch
 
 import experts
 import paired
+import provenance
 import report
 import toy_env
 import training
@@ -348,7 +349,8 @@ def run(cfg, tasks: list[str], eval_seeds: list[int], trainer: training.Trainer,
         md = "\n".join(sections) + f"\nwall time: {wall:.0f} s\n"
         print("\n" + md, flush=True)
         report.write_text(files.path("results.md"), md)
-        result = {"config": dataclasses.asdict(cfg), "tasks": tasks, "wall_seconds": wall, "studies": records}
+        result = {"config": dataclasses.asdict(cfg), **provenance.record(trainer.suite, 1), "tasks": tasks,
+                  "wall_seconds": wall, "studies": records}
         report.write_json(files.path("results.json"), result)
     trainer.log("done", out=cfg.out, wall_s=wall)
     return result

@@ -29,6 +29,7 @@ import claims
 import distributed
 import report
 import experts
+import provenance
 import studies
 from checkpoints import CheckpointError
 from cli import check_at_least, parser_for
@@ -47,6 +48,7 @@ from training import Log, Trainer, checkpoint_path
 POLICIES = [("H=10", (10,)), ("H=20", (20,)), ("H=30", (30,)),
             ("MoH{10,20,30}", (10, 20, 30)), (studies.DENSE, horizons_from_stride(30, 3))]
 SINGLES = [n for n, hs in POLICIES if len(hs) == 1]
+MATCHED_EXEC = 10  # MoH{3..30} is also run with fixed execution of 10, about what Algorithm 1 executes at its largest r
 
 # Every policy a run can train by name: the default run's and the studies' variants.
 SPECS = {**{n: {"horizons": hs} for n, hs in POLICIES}, "H=5": {"horizons": (5,)}, "H=40": {"horizons": (40,)},
@@ -198,16 +200,16 @@ def parse_config(argv: list[str] | None = None) -> Config:
 # ---------------------------------------------------------------------------------------
 
 
-def evaluate_task(trainer: Trainer, name: str, seed: int, r: float | None, task: str) -> tuple:
-    """One (trained) policy on one task, fixed execution (r None) or Algorithm 1 with ratio r:
-    (Rollouts, seconds). Tasks are independent (each draws its own noise from `seed`), so a
-    setting's tasks can run in different workers."""
+def evaluate_task(trainer: Trainer, name: str, seed: int, r: float | None, n_exec: int, task: str) -> tuple:
+    """One (trained) policy on one task, fixed execution of n_exec actions (r None) or Algorithm 1
+    with ratio r: (Rollouts, seconds). Tasks are independent (each draws its own noise from
+    `seed`), so a setting's tasks can run in different workers."""
     t0, cfg = time.perf_counter(), trainer.cfg
     policy = trainer.normalized(name, seed)
     dyn = None if r is None else {"r": r, "n": cfg.dynamic_n, "m": cfg.dynamic_m}
     eval_seeds = list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task))
-    rollouts = evaluate(policy, task, eval_seeds, n_exec=cfg.n_exec if r is None else cfg.dynamic_n, dynamic=dyn,
-                        noise_seed=seed, make_env=trainer.suite.make)
+    rollouts = evaluate(policy, task, eval_seeds, n_exec=n_exec, dynamic=dyn, noise_seed=seed,
+                        make_env=trainer.suite.make)
     return rollouts, time.perf_counter() - t0
 
 
@@ -254,11 +256,16 @@ def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
     # the dense MoH) as soon as it is trained: `--jobs` workers, or every rank under torchrun --
     names = [(name, seed) for seed in cfg.seeds for name in cfg.policies]
     n_cached = sum(checkpoint_path(name, cfg, seed).exists() for name, seed in names)
-    order = [(name, seed, None) for name, seed in names]  # fixed execution first, then dynamic inference
-    order += [(studies.DENSE, seed, r) for seed in cfg.seeds for r in cfg.dynamic_r if studies.DENSE in cfg.policies]
+    # fixed execution of --n-exec first, then (for the dense MoH) dynamic inference at each r and
+    # fixed execution of about dynamic inference's throughput (C4b)
+    order = [(name, seed, None, cfg.n_exec) for name, seed in names]
+    order += [(studies.DENSE, seed, r, cfg.dynamic_n) for seed in cfg.seeds for r in cfg.dynamic_r
+              if studies.DENSE in cfg.policies]
+    order += [(studies.DENSE, seed, None, MATCHED_EXEC) for seed in cfg.seeds
+              if studies.DENSE in cfg.policies and MATCHED_EXEC != cfg.n_exec]
     after = {key: [] for key in names}
-    for name, seed, r in order if world.main else []:
-        after[name, seed] += [(evaluate_task, (name, seed, r, t)) for t in tasks]
+    for name, seed, r, n_exec in order if world.main else []:
+        after[name, seed] += [(evaluate_task, (name, seed, r, n_exec, t)) for t in tasks]
     t0 = time.perf_counter()
     trained, done, t_trained = trainer.pipeline([(name, seed, None) for name, seed in names], after)
     # "training": until the last policy was trained; "evaluation": what evaluation took beyond it.
@@ -268,15 +275,16 @@ def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
         distributed.close(world)
         return {}
     runs, alphas = [], {}
-    for name, seed, r in order:
-        results = {t: done[name, seed, r, t][0] for t in tasks}  # each follow-up gave (Rollouts, seconds)
-        el = sum(done[name, seed, r, t][1] for t in tasks)
-        execution, n_exec = ("fixed", cfg.n_exec) if r is None else ("dynamic", cfg.dynamic_n)
-        record = run_record(name if r is None else f"{name} dynamic r={r}", cfg.objective, SPECS[name]["horizons"],
-                            execution, n_exec, r, seed, results)
+    for name, seed, r, n_exec in order:
+        results = {t: done[name, seed, r, n_exec, t][0] for t in tasks}  # each follow-up gave (Rollouts, seconds)
+        el = sum(done[name, seed, r, n_exec, t][1] for t in tasks)
+        label = name if (r, n_exec) == (None, cfg.n_exec) else f"{name} fixed {n_exec}" if r is None \
+            else f"{name} dynamic r={r}"
+        record = run_record(label, cfg.objective, SPECS[name]["horizons"], "fixed" if r is None else "dynamic",
+                            n_exec, r, seed, results)
         runs.append(record)
         phases.seconds[f"evaluate {record['name']} seed {seed}"] = el
-        if r is None and len(SPECS[name]["horizons"]) > 1 and seed == cfg.seeds[0]:
+        if label == name and len(SPECS[name]["horizons"]) > 1 and seed == cfg.seeds[0]:
             alphas[name] = {t: res.alpha_mean.round(5).tolist() for t, res in results.items()}
         log("eval", run=record["name"], seed=seed, avg_success=record["avg_success"],
             throughput=record["throughput"], eval_s=el)
@@ -289,9 +297,9 @@ def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
 
     # -- report: one set of files, replaced together --
     actions = cfg.representation if suite.origin is not None else "the env's actions as they are"
-    result = {"config": dataclasses.asdict(cfg), "suite": suite.name, "actions": actions, "tasks": tasks,
-              "expert_success": expert, "runs": runs,
-              "comparisons": claims.default_comparisons(runs, tasks), "gate_weights": alphas,
+    result = {"config": dataclasses.asdict(cfg), **provenance.record(suite, world.size), "actions": actions,
+              "tasks": tasks, "expert_success": expert, "runs": runs,
+              "comparisons": claims.default_comparisons(runs, tasks, cfg.n_exec), "gate_weights": alphas,
               "checkpoints_reused": n_cached, "policies_trained": len(names) - n_cached}
     with report.ResultSet(cfg.out) as files:
         with phases("film"):

@@ -358,25 +358,32 @@ def test_a_checkpoint_written_before_the_representation_options_loads_as_positio
         load_checkpoint(tmp_path / "old.pt", training.train_key(pcfg, cfg, 0))
 
 
-def test_study_claims_read_each_interval_against_the_claimed_sign():
-    def comp(a, b, task, lo, hi):
-        return {"a": a, "b": b, "task": task, "diff": (lo + hi) / 2, "ci95": [lo, hi]}
+def _study_runs(rates: dict[str, float], task: str = "push-park", seeds=(0, 1, 2, 3), E: int = 200) -> list[dict]:
+    """Fixed-execution runs whose outcomes on `task` succeed on the first rate * E episodes, every seed alike."""
+    return [{"name": name, "execution": "fixed", "seed": s, "outcomes": {task: [int(e < rate * E) for e in range(E)]}}
+            for name, rate in rates.items() for s in seeds]
 
-    full = "+MoH (full)"
+
+def test_study_claims_read_each_interval_against_the_claim_and_the_margin():
+    order = {"+MoH (full)": 1.0, "+MoH without L_bal": 0.75, "+MoH, average fusion": 0.5,
+             "+loss reweighting, no MoH": 0.25, "+MoH, 10 identical horizons (all 30)": 0.1, "baseline H=30": 0.1}
     studies = {
-        "ablations": {"comparisons": [comp("baseline H=30", full, "average", -0.08, -0.02),
-                                      comp("+MoH without L_bal", full, "average", -0.03, 0.01)]},
-        "ate": {"comparisons": [comp("baseline H=30 + ATE", "baseline H=30", "push-park", -0.2, -0.1)]},
+        "ablations": {"runs": _study_runs(order)},
+        "ate": {"runs": _study_runs({"baseline H=30 + ATE": 0.2, "baseline H=30": 0.6})},
         "l1-error": {"rows": [{"name": "H=10", "split": "held-out", "l1_cm": {"a": [2.0, 2.1, 2.2]}},
                               {"name": "H=30", "split": "held-out", "l1_cm": {"a": [3.0, 3.2, 3.1]}}]},
-        "regression": {"comparisons": [comp("pi_reg MoH{3..30}", "pi_reg H=10", "average", 0.01, 0.05),
-                                       comp("pi_reg MoH{3..30}", "pi_reg H=30", "average", -0.06, -0.01)]},
+        "regression": {"runs": _study_runs({"pi_reg MoH{3..30}": 0.9, "pi_reg H=10": 0.9, "pi_reg H=30": 0.4})},
     }
     rows = tt.claims.study_claims(studies)
-    assert rows["C5"]["verdict"] == "undecided"  # one row below full, one undecided
+    assert rows["C5"]["verdict"] == "held"  # each adjacent pair in the paper's order, and identical ≈ baseline
     assert rows["C6"]["verdict"] == "held" and rows["C7"]["verdict"] == "held"
-    assert rows["C8"]["verdict"] == "not held"  # below H=30: a part of the claim fails
+    assert rows["C8"]["verdict"] == "level"  # above H=30, level with H=10: at least level with both
     assert "+1.00 cm" in rows["C7"]["ours"]
+    studies["ablations"]["runs"] = _study_runs({**order, "+MoH, average fusion": 0.8})  # above no L_bal
+    studies["regression"]["runs"] = _study_runs({"pi_reg MoH{3..30}": 0.3, "pi_reg H=10": 0.9, "pi_reg H=30": 0.4})
+    rows = tt.claims.study_claims(studies)
+    assert rows["C5"]["verdict"] == "not held" and rows["C8"]["verdict"] == "not held"
+    assert "(not held)" in rows["C5"]["ours"] and "(held)" in rows["C5"]["ours"]
 
 
 def _run(name, task, outcomes, throughput=5.0):

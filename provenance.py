@@ -1,0 +1,142 @@
+"""What makes two results comparable, in one place, and the loader every results tool shares.
+
+Reading order: plumbing for the tools that read results (`paired.py`, `claims.py`, `report.py`,
+`ledger.py`); nothing here is the method. A results.json records what determines its numbers:
+its config, the benchmark (the suite's name and identity, e.g. a maze's layout and step limit),
+the tasks, the episode seeds, the training seeds, the torch world size, and a fingerprint of the
+code that trains and evaluates (`fingerprint`). Whoever combines two results names the groups
+below that must agree, and `require_comparable` refuses a mismatch with one line naming the
+field; no tool keeps its own partial copy of this rule.
+
+- `benchmark`: the suite (its name and identity) and its tasks;
+- `episodes`: the evaluation episode seeds (a paired difference needs the same episodes);
+- `protocol`: how chunks are executed (--n-exec, Algorithm 1's r, n, m);
+- `training`: everything that changes the weights but the seed;
+- `code`: the fingerprint of the modules that train and evaluate;
+- `seeds`: the training seeds.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import json
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent
+
+# The modules whose code determines a run's numbers (a suite may add its own, `code_files`).
+CODE_FILES = ("moh.py", "flow.py", "consensus.py", "policy.py", "data.py", "training.py", "rollout.py",
+              "distributed.py", "toy_env.py", "experts.py", "train_toy.py", "studies.py")
+
+GROUPS = {
+    "benchmark": ("suite", "suite_key", "tasks"),
+    "episodes": ("config.eval_seed", "config.episodes_per_task"),
+    "protocol": ("config.n_exec", "config.dynamic_r", "config.dynamic_n", "config.dynamic_m"),
+    "training": ("config.objective", "config.quick", "config.demos_per_task", "config.width", "config.depth",
+                 "config.heads", "config.context_tokens", "config.train_steps", "config.batch_size", "config.lr",
+                 "config.min_lr", "config.warmup_steps", "config.weight_decay", "config.grad_clip",
+                 "config.balance_stats", "config.threads", "config.representation", "config.per_index_norm",
+                 "provenance.world_size"),
+    "code": ("provenance.fingerprint",),
+    "seeds": ("config.seeds",),
+}
+
+
+def _source_without_docs(path: Path) -> str:
+    """The module's syntax tree with docstrings (and field docstrings) removed and no line
+    numbers: a change to a comment, a docstring or the layout leaves it as it was."""
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if isinstance(body, list):
+            kept = [s for s in body if not (isinstance(s, ast.Expr) and isinstance(s.value, ast.Constant)
+                                            and isinstance(s.value.value, str))]
+            node.body = kept or [ast.Pass()]
+    return ast.dump(tree)
+
+
+def fingerprint(extra_files: tuple[str, ...] = ()) -> str:
+    """A 16-hex-digit digest of the code of CODE_FILES (and `extra_files`, relative to the
+    repository) and of torch's version: what must not change under results that are merged."""
+    import torch
+
+    digest = hashlib.sha256(torch.__version__.encode())
+    for name in (*CODE_FILES, *extra_files):
+        digest.update(name.encode() + b"\0" + _source_without_docs(ROOT / name).encode())
+    return digest.hexdigest()[:16]
+
+
+def commit() -> str:
+    """The repository's commit, with '+dirty' when a code file differs from it ('unknown' outside git)."""
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=ROOT, capture_output=True,
+                              text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", *CODE_FILES], cwd=ROOT, capture_output=True,
+                               text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("+dirty" if dirty else "")
+
+
+def record(suite, world_size: int) -> dict:
+    """What a results.json stores beside its config: the suite's identity and the provenance."""
+    return {"suite": suite.name, "suite_key": suite.key(),
+            "provenance": {"commit": commit(), "fingerprint": fingerprint(getattr(suite, "code_files", ())),
+                           "world_size": world_size}}
+
+
+# ---------------------------------------------------------------------------------------
+# Reading results, and the one rule for combining them
+# ---------------------------------------------------------------------------------------
+
+
+def load(path: str | Path, kind: str | None = None) -> dict:
+    """A results.json, or ValueError with one line: a missing, empty or truncated file, one that is
+    not a results object, or (kind "runs" or "studies") one of the other kind."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ValueError(f"{path}: cannot read it ({e.strerror or e})") from None
+    if not text.strip():
+        raise ValueError(f"{path}: the file is empty")
+    try:
+        result = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not valid JSON (truncated? {e.msg} at line {e.lineno})") from None
+    if not isinstance(result, dict) or "config" not in result or not ({"runs", "studies"} & set(result)):
+        raise ValueError(f"{path}: not a results.json of train_toy.py (expected an object with config and runs "
+                         "or studies)")
+    if kind == "runs" and "runs" not in result:
+        raise ValueError(f"{path}: holds --study results; expected a default run's results.json (with runs)")
+    if kind == "studies" and "studies" not in result:
+        raise ValueError(f"{path}: holds a default run's results; expected a --study run's results.json")
+    return result
+
+
+def field(result: dict, path: str, label: str = "results"):
+    value = result
+    for part in path.split("."):
+        if not isinstance(value, dict) or part not in value:
+            raise ValueError(f"{path}: {label} does not record it (written by an older version? rerun it)")
+        value = value[part]
+    return value
+
+
+def _short(value) -> str:
+    text = json.dumps(value, sort_keys=True)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def require_comparable(results: list[tuple[str, dict]], groups: tuple[str, ...]) -> None:
+    """ValueError naming the first field of `groups` on which two of the (label, result) pairs differ."""
+    (label0, first), rest = results[0], results[1:]
+    for label, other in rest:
+        for group in groups:
+            for path in GROUPS[group]:
+                a, b = field(first, path, label0), field(other, path, label)
+                if a != b:
+                    raise ValueError(f"{path}: {label0} has {_short(a)}, {label} has {_short(b)}; results that "
+                                     f"differ in {group} cannot be combined")
