@@ -89,14 +89,14 @@ def roll_out_expert(env, expert, seed: int) -> tuple[Episode, bool]:
     reads the env's current state; returns the episode and its success."""
     obs, info = env.reset(seed=seed)
     observations, actions = [], []
-    done = False
-    while not done:
+    terminated = truncated = False
+    while not (terminated or truncated):
         action = expert.act(env)
         observations.append(obs)
         actions.append(action)
         obs, _, terminated, truncated, info = env.step(action)
-        done = terminated or truncated
-    return Episode(np.stack(observations), np.stack(actions), seed), bool(info["is_success"])
+    success = bool(info["is_success"])
+    return Episode(np.stack(observations), np.stack(actions), seed, truncated and not success), success
 
 
 def run_expert(task: str, seed: int) -> tuple[Episode, bool]:
@@ -109,15 +109,22 @@ def attempts_for(n_episodes: int) -> int:
     return 3 * n_episodes + 11
 
 
+class DemonstrationError(ValueError):
+    """The expert failed too often to give the demonstrations asked for."""
+
+
 def successful_episodes(run, n_episodes: int, seed: int, task: str) -> list[Episode]:
     """The first `n_episodes` successes of `run(s)` -> (episode, success) over s = seed, seed + 1, ..."""
-    demos, s = [], seed
+    demos, s, out_of_steps = [], seed, 0
     while len(demos) < n_episodes:
         if s - seed >= attempts_for(n_episodes):
-            raise RuntimeError(f"the {task} expert failed too often ({len(demos)} of {s - seed} kept)")
+            raise DemonstrationError(
+                f"demonstrations: the {task} expert succeeded on {len(demos)} of {s - seed} episodes "
+                f"({out_of_steps} ran out of steps; a longer --max-steps may help), expected {n_episodes}")
         episode, success = run(s)
         if success:
             demos.append(episode)
+        out_of_steps += episode.out_of_steps
         s += 1
     return demos
 
@@ -131,9 +138,16 @@ def collect_demos(task: str, n_episodes: int, seed: int = 0) -> list[Episode]:
     return successful_episodes(lambda s: run_expert(task, s), n_episodes, seed, task)
 
 
+def expert_outcomes(run, n_episodes: int, seed: int) -> tuple[float, int]:
+    """An expert's success rate on episode seeds seed .. seed + n_episodes - 1 of `run(s)` ->
+    (episode, success), and how many of them ran out of steps."""
+    episodes = [run(seed + i) for i in range(n_episodes)]
+    return float(np.mean([ok for _, ok in episodes])), sum(ep.out_of_steps for ep, _ in episodes)
+
+
 def expert_success_rate(task: str, n_episodes: int, seed: int = 0) -> float:
     """The scripted expert's success rate on episode seeds seed .. seed + n_episodes - 1."""
-    return float(np.mean([run_expert(task, seed + i)[1] for i in range(n_episodes)]))
+    return expert_outcomes(lambda s: run_expert(task, s), n_episodes, seed)[0]
 
 
 # ---------------------------------------------------------------------------------------
@@ -161,6 +175,11 @@ class ToySuite:
     make = staticmethod(make)
     collect_demos = staticmethod(collect_demos)
     expert_success_rate = staticmethod(expert_success_rate)
+
+    @staticmethod
+    def expert_outcomes(task: str, n_episodes: int, seed: int) -> tuple[float, int]:
+        """(success rate, episodes out of steps) of the task's expert on the given episode seeds."""
+        return expert_outcomes(lambda s: run_expert(task, s), n_episodes, seed)
 
     def expert_path(self, task: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
         """The first frame of episode `seed` and the expert's path on it, in the frame's pixels."""

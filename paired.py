@@ -264,23 +264,23 @@ def fixed_runs(results: dict, name: str, study: str | None = None) -> list[dict]
 
 
 if __name__ == "__main__":
-    import json
     import sys
-    from pathlib import Path
+
+    import provenance
 
     usage = ("usage: python paired.py RESULTS_A NAME_A RESULTS_B NAME_B  (two results.json files, possibly the same, "
              "evaluated on the same episodes, each FILE or FILE:STUDY for a study's runs; prints NAME_A - NAME_B per task)")
-    specs = [arg.rsplit(":", 1) if arg.rsplit(":", 1)[0].endswith(".json") else [arg] for arg in sys.argv[1:5:2]]
-    if len(sys.argv) != 5 or not all(Path(spec[0]).is_file() for spec in specs):
+    if len(sys.argv) != 5:
         raise SystemExit(usage)
-    (res_a, res_b) = [json.loads(Path(spec[0]).read_text()) for spec in specs]
-    tasks = res_a["tasks"]
-    if res_b["tasks"] != tasks or res_a["config"]["eval_seed"] != res_b["config"]["eval_seed"]:
-        raise SystemExit("error: the two files were not evaluated on the same tasks and episode seeds")
+    specs = [arg.rsplit(":", 1) if ":" in arg and arg.rsplit(":", 1)[0].endswith(".json") else [arg, None]
+             for arg in sys.argv[1:5:2]]
     try:
-        runs = [{**r, "name": tag} for tag, res, spec, name in (("a", res_a, specs[0], sys.argv[2]),
-                                                              ("b", res_b, specs[1], sys.argv[4]))
-                for r in fixed_runs(res, name, spec[1] if len(spec) == 2 else None)]
+        loaded = [(spec[0], provenance.load(spec[0])) for spec in specs]
+        # the policies may differ in anything (that is what is compared), not the episodes they were run on
+        provenance.require_comparable(loaded, ("benchmark", "episodes", "seeds", "code"))
+        tasks = loaded[0][1]["tasks"]
+        runs = [{**r, "name": tag} for tag, (_, res), (_, study), name in zip("ab", loaded, specs, sys.argv[2:5:2])
+                for r in fixed_runs(res, name, study)]
         rows = compare(runs, "a", "b", tasks)
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None

@@ -57,14 +57,15 @@ def _source_without_docs(path: Path) -> str:
     return ast.dump(tree)
 
 
-def fingerprint(extra_files: tuple[str, ...] = ()) -> str:
+def fingerprint(extra_files: tuple[str, ...] = (), root: Path | None = None) -> str:
     """A 16-hex-digit digest of the code of CODE_FILES (and `extra_files`, relative to the
-    repository) and of torch's version: what must not change under results that are merged."""
+    repository, or to `root`) and of torch's version: what must not change under merged results."""
     import torch
 
+    root = root or ROOT
     digest = hashlib.sha256(torch.__version__.encode())
     for name in (*CODE_FILES, *extra_files):
-        digest.update(name.encode() + b"\0" + _source_without_docs(ROOT / name).encode())
+        digest.update(name.encode() + b"\0" + _source_without_docs(root / name).encode())
     return digest.hexdigest()[:16]
 
 
@@ -140,3 +141,42 @@ def require_comparable(results: list[tuple[str, dict]], groups: tuple[str, ...])
                 if a != b:
                     raise ValueError(f"{path}: {label0} has {_short(a)}, {label} has {_short(b)}; results that "
                                      f"differ in {group} cannot be combined")
+
+
+def backfill(result: dict, at_commit: str) -> dict:
+    """A toy run's results.json written before results recorded their provenance (commit ac11c1b
+    and earlier), given the suite and the provenance its numbers came from: the fingerprint of the
+    code at `at_commit`, the commit it was run at, marked as filled in afterwards."""
+    import tempfile
+
+    if "provenance" in result:
+        raise ValueError("results: already record their provenance")
+    if result.get("suite", "toy") != "toy":
+        raise ValueError("results: only a toy run can be backfilled (a maze's identity is not in its old file)")
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in CODE_FILES:
+            try:
+                text = subprocess.run(["git", "show", f"{at_commit}:{name}"], cwd=ROOT, capture_output=True,
+                                      text=True, check=True).stdout
+            except subprocess.CalledProcessError:
+                raise ValueError(f"commit: {at_commit} has no {name}") from None
+            (Path(tmp) / name).write_text(text)
+        digest = fingerprint(root=Path(tmp))
+    return {**result, "suite": "toy", "suite_key": {},
+            "provenance": {"commit": at_commit, "fingerprint": digest, "world_size": 1, "backfilled": True}}
+
+
+if __name__ == "__main__":
+    import sys
+
+    if len(sys.argv) != 4 or sys.argv[1] != "backfill":
+        raise SystemExit("usage: python provenance.py backfill RESULTS_JSON COMMIT  (adds the provenance of a toy "
+                         "run written before results recorded it, from the commit it ran at; rewrites the file)")
+    try:
+        filled = backfill(load(sys.argv[2]), sys.argv[3])
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
+    from outputs import write_json
+
+    write_json(sys.argv[2], filled)
+    print(f"{sys.argv[2]}: provenance of commit {sys.argv[3]} (fingerprint {filled['provenance']['fingerprint']})")

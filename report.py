@@ -51,9 +51,10 @@ def _groups(runs: list[dict]) -> dict[tuple, list[dict]]:
 
 def success_table(runs: list[dict], tasks: list[str]) -> str:
     """Success (%) per task and on average. One seed: the rate and its 95% interval (Wilson per
-    task and on the pooled episodes for the average); several: mean +- std over seeds."""
-    lines = [_row(["policy", *tasks, "average", "throughput"]),
-             _row(["---"] * (len(tasks) + 3))]
+    task and on the pooled episodes for the average); several: mean +- std over seeds. Then the
+    throughput, and the share of episodes that ran out of steps (neither success nor failure)."""
+    lines = [_row(["policy", *tasks, "average", "throughput", "out of steps %"]),
+             _row(["---"] * (len(tasks) + 4))]
     for (name, *_), group in _groups(runs).items():
         cells = [name]
         for key in [*tasks, "average"]:
@@ -68,6 +69,9 @@ def success_table(runs: list[dict], tasks: list[str]) -> str:
                 lo, hi = wilson(round(vals[0] * n), n)
             cells.append(f"{100 * vals[0]:.1f} [{100 * lo:.0f}, {100 * hi:.0f}]")
         cells.append(f"{np.mean([g['throughput'] for g in group]):.2f}")
+        out = [sum(g["out_of_steps"].values()) / (g["episodes_per_task"] * len(tasks)) for g in group
+               if "out_of_steps" in g]
+        cells.append(f"{100 * np.mean(out):.1f}" if len(out) == len(group) else "—")
         lines.append(_row(cells))
     return "\n".join(lines)
 
@@ -85,11 +89,15 @@ def comparison_table(comparisons: list[dict], tasks: list[str]) -> str:
     return "\n".join(lines)
 
 
-def expert_table(expert: dict[str, float], n: int) -> str:
+def expert_table(expert: dict[str, float], n: int, out_of_steps: dict[str, int] | None = None) -> str:
+    """The scripted expert's success per task, and how many of its episodes ran out of steps."""
     tasks = list(expert)
     lines = [_row(["scripted expert", *tasks, "average"]), _row(["---"] * (len(tasks) + 2))]
     cells = [f"{100 * expert[t]:.1f}" for t in tasks]
     lines.append(_row([f"success % ({n} episodes)", *cells, f"{100 * np.mean(list(expert.values())):.1f}"]))
+    if out_of_steps is not None:
+        lines.append(_row(["episodes out of steps", *[str(out_of_steps[t]) for t in tasks],
+                           str(sum(out_of_steps.values()))]))
     return "\n".join(lines)
 
 
@@ -119,7 +127,7 @@ def default_run_markdown(result: dict) -> str:
             f"{success_table(fixed, tasks)}\n\n{dynamic}"
             f"### Paired differences of success (points, a − b, 95% interval {spread}; see paired.py)\n\n"
             f"{comparison_table(result['comparisons'], tasks)}\n\n"
-            f"### Scripted experts (the same episode seeds)\n\n{expert_table(result['expert_success'], n)}\n\n"
+            f"### Scripted experts (the same episode seeds)\n\n{expert_table(result['expert_success'], n, result.get('expert_out_of_steps'))}\n\n"
             f"wall time: {result['wall_seconds']:.0f} s ({result['policies_trained']} policies trained, "
             f"{result['checkpoints_reused']} loaded from checkpoints; {cfg['jobs']} processes of "
             f"{cfg['threads']} torch thread(s)); by phase: "
@@ -290,91 +298,3 @@ def gate_figure(alpha: dict[str, np.ndarray], horizons: list[int], path) -> None
     np.atleast_1d(axes)[0].set_ylabel("horizon h")
     fig.colorbar(im, ax=axes, fraction=0.02, label="weight / uniform weight")
     save_figure(fig, path)
-
-
-# ---------------------------------------------------------------------------------------
-# README: paste a run's output verbatim between markers, so that no table is retyped
-# ---------------------------------------------------------------------------------------
-
-
-def merged_runs(results: list[dict]) -> tuple[list[dict], list[str]]:
-    """The runs of several results.json files (one benchmark each, e.g. one maze each) as one run
-    per (policy, execution, seed) over all their tasks, and the tasks; a policy missing from any
-    file is left out. The average is then over the files' tasks."""
-    tasks = [t for res in results for t in res["tasks"]]
-    if len(set(tasks)) != len(tasks):
-        raise ValueError(f"results: expected files with distinct tasks, got {tasks}")
-    merged: dict[tuple, dict] = {}
-    for res in results:
-        for r in res["runs"]:
-            key = (r["name"], r["execution"], r["r"], r["n_exec"], r["seed"])
-            m = merged.setdefault(key, {**r, "success": {}, "outcomes": {}, "throughputs": []})
-            m["success"].update(r["success"])
-            m["outcomes"].update(r["outcomes"])
-            m["throughputs"].append(r["throughput"])
-    out = []
-    for m in merged.values():
-        if set(m["success"]) == set(tasks):
-            m["avg_success"] = float(np.mean([m["success"][t] for t in tasks]))
-            m["throughput"] = float(np.mean(m.pop("throughputs")))
-            out.append(m)
-    return out, tasks
-
-
-def merged_markdown(results: list[dict]) -> str:
-    """One success table, the default comparisons and the experts over several results.json files."""
-    runs, tasks = merged_runs(results)
-    fixed = [r for r in runs if r["execution"] == "fixed"]
-    dense = [r for r in runs if r["execution"] == "dynamic" or r["name"] == "MoH{3..30}"]
-    expert = {t: v for res in results for t, v in res["expert_success"].items()}
-    cfg = results[0]["config"]
-    n, seeds = cfg["episodes_per_task"], cfg["seeds"]
-    return (f"### Success rates ({n} episodes per task, training seeds {seeds}; fixed execution of {cfg['n_exec']})\n\n"
-            f"{success_table(fixed, tasks)}\n\n"
-            + (f"### Dynamic inference (MoH{{3..30}}, Algorithm 1)\n\n{success_table(dense, tasks)}\n\n"
-               if any(r["execution"] == "dynamic" for r in runs) else "")
-            + f"### Paired differences of success (points, a − b, 95% interval; see paired.py)\n\n"
-            f"{comparison_table(claims.default_comparisons(runs, tasks), tasks)}\n\n"
-            f"### Scripted expert (the same episode seeds)\n\n{expert_table(expert, n)}\n")
-
-
-def paste_into_readme(readme: str | Path, marker: str, text: str) -> None:
-    """Replace what stands between `<!-- marker:start -->` and `<!-- marker:end -->`."""
-    path = Path(readme)
-    doc = path.read_text()
-    start, end = f"<!-- {marker}:start -->", f"<!-- {marker}:end -->"
-    if start not in doc or end not in doc:
-        raise ValueError(f"marker: {marker!r} has no start/end comments in {path}")
-    head, rest = doc.split(start, 1)
-    _, tail = rest.split(end, 1)
-    write_text(path, f"{head}{start}\n{text.strip()}\n{end}{tail}")
-
-
-def documents_with(marker: str, root: str | Path = ".") -> list[Path]:
-    """README.md and the pages of docs/ that hold `<!-- marker:start -->`."""
-    root = Path(root)
-    pages = [root / "README.md", *sorted((root / "docs").glob("*.md"))]
-    return [p for p in pages if p.exists() and f"<!-- {marker}:start -->" in p.read_text()]
-
-
-if __name__ == "__main__":
-    import json
-    import sys
-
-    if len(sys.argv) >= 3 and sys.argv[1] == "merge":  # python report.py merge A.json B.json ...: one table
-        print(merged_markdown([json.loads(Path(p).read_text()) for p in sys.argv[2:]]))
-        raise SystemExit(0)
-    if len(sys.argv) != 3:
-        raise SystemExit("usage: python report.py MARKER FILE  (pastes FILE between the markers, in README.md "
-                         "or whichever page of docs/ holds them); python report.py merge RESULTS.json ...")
-    if not Path(sys.argv[2]).is_file():
-        raise SystemExit(f"error: FILE: {sys.argv[2]} is not a file")
-    marker, source = sys.argv[1], Path(sys.argv[2]).read_text()
-    if f"<!-- {marker}:start -->" in source:
-        raise SystemExit(f"error: FILE: {sys.argv[2]} holds the marker {marker!r} itself (give the run's results.md)")
-    pages = documents_with(marker)
-    if not pages:
-        raise SystemExit(f"error: no page of README.md or docs/ holds the marker {marker!r}")
-    for page in pages:
-        paste_into_readme(page, marker, source)
-        print(f"pasted {sys.argv[2]} into {page} ({marker})")

@@ -55,6 +55,7 @@ class Rollouts:
     """The outcome of one policy on one task."""
 
     success: np.ndarray  # (B,) bool, one per episode seed
+    out_of_steps: np.ndarray | None = None  # (B,) bool: ended at the step limit without success
     executed: list[int] = field(default_factory=list)  # K_exec of every predicted chunk
     alpha_mean: np.ndarray | None = None  # (N, H) mean gate weights over all predictions
     trace: list[dict] = field(default_factory=list)  # episode 0: one entry per replanning step
@@ -81,7 +82,7 @@ def evaluate(policy: NormalizedPolicy, task: str, seeds: list[int], n_exec: int 
     envs = [make_env(task) for _ in seeds]
     obs = np.stack([env.reset(seed=int(s))[0] for env, s in zip(envs, seeds)])
     active = np.ones(len(seeds), bool)
-    out = Rollouts(success=np.zeros(len(seeds), bool))
+    out = Rollouts(success=np.zeros(len(seeds), bool), out_of_steps=np.zeros(len(seeds), bool))
     alpha_sum, calls = torch.zeros(len(hs), H), 0
     gen = torch.Generator().manual_seed(noise_seed)
     ensemble = AdaptiveTemporalEnsemble(**ate) if ate is not None else None
@@ -111,6 +112,7 @@ def evaluate(policy: NormalizedPolicy, task: str, seeds: list[int], n_exec: int 
                 obs[i], _, terminated, truncated, info = envs[i].step(chunks[j, k])
                 if terminated or truncated:
                     active[i], out.success[i] = False, info["is_success"]
+                    out.out_of_steps[i] = truncated and not info["is_success"]
                     break
     out.alpha_mean = (alpha_sum / max(calls, 1)).numpy()
     return out
@@ -146,5 +148,6 @@ def run_record(name: str, objective: str, horizons, execution: str, n_exec: int,
             "n_exec": n_exec, "r": r, "seed": seed,
             "episodes_per_task": len(next(iter(results.values())).success), "success": success,
             "outcomes": {t: res.success.astype(int).tolist() for t, res in results.items()},
+            "out_of_steps": {t: int(res.out_of_steps.sum()) for t, res in results.items()},
             "avg_success": float(np.mean(list(success.values()))),
             "throughput": float(np.mean([res.throughput for res in results.values()]))}

@@ -53,6 +53,7 @@ class Episode:
     observations: np.ndarray  # (T, OBS_DIM) float32
     actions: np.ndarray  # (T, ACT_DIM) float32
     seed: int
+    out_of_steps: bool = False  # ended at the step limit without success (neither succeeded nor failed)
 
 
 # ---------------------------------------------------------------------------------------

@@ -32,7 +32,7 @@ import experts
 import provenance
 import studies
 from checkpoints import CheckpointError
-from cli import check_at_least, parser_for
+from cli import check_at_least, flag, parser_for
 from data import REPRESENTATIONS
 from moh import horizons_from_stride
 from rollout import evaluate, record_episode, run_record
@@ -125,7 +125,8 @@ class Config:
     """Run these analyses of the paper instead of the default tables ("all" for every one; see studies.py)."""
 
     def __post_init__(self):
-        check_at_least(self, {name: 1 for name in ("demos_per_task", "episodes_per_task", "width", "depth", "heads",
+        check_at_least(self, {"episodes_per_task": 2})  # a paired difference needs two episodes
+        check_at_least(self, {name: 1 for name in ("demos_per_task", "width", "depth", "heads",
                                                     "context_tokens", "train_steps", "batch_size", "n_exec",
                                                     "dynamic_n", "dynamic_m", "threads", "jobs", "film_every")})
         check_at_least(self, {"eval_seed": 0, "warmup_steps": 0, "weight_decay": 0})
@@ -185,6 +186,10 @@ def parse_config(argv: list[str] | None = None) -> Config:
     """The CLI built from Config; unknown flags are errors; --quick sets QUICK unless overridden."""
     given = vars(parser_for(Config, __doc__.split("\n")[0]).parse_args(argv))
     values = {**(QUICK if given.get("quick") else {}), **given}
+    ignored = [flag(name) for name in ("policies", "film_every") if name in given]
+    if values.get("study") and ignored:
+        raise ValueError(f"--study: trains the policies each study needs and films nothing; "
+                         f"{', '.join(ignored)} would be ignored")
     if values.get("study") and "seeds" not in given and not values.get("quick"):
         values["seeds"] = [0, 1, 2]  # studies report mean +- std over 3 seeds by default
     cfg = Config(**values)
@@ -215,17 +220,28 @@ def evaluate_task(trainer: Trainer, name: str, seed: int, r: float | None, n_exe
 
 def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
     """The default run (or --study) on `suite`: the toy's tasks, or a maze of benchmarks/pointmaze.py."""
+    locks = []
     try:
         cfg = parse_config(argv)
         if cfg.study and not suite.supports_studies:
             raise ValueError(f"study: the studies run on the toy's tasks only, not on {suite.name}")
         world = distributed.init_from_env()  # this process's place under torchrun (a world of one otherwise)
         world.shard(cfg.batch_size)  # the global batch must split evenly over the ranks
-        if world.main:
-            report.prepare_output(cfg.out, cfg.ckpt_dir)
+        if world.main:  # the run owns its folders while it runs; then the temporaries a killed write left go
+            report.prepare_output(cfg.out, cfg.ckpt_dir, locks=locks)
     except ValueError as e:
+        for lock in locks:
+            lock.release()
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
+    try:
+        return _run(cfg, world, suite)
+    finally:
+        for lock in locks:
+            lock.release()
+
+
+def _run(cfg: Config, world: distributed.World, suite) -> dict:
     torch.set_num_threads(cfg.threads)
     t_start, log, phases = time.perf_counter(), Log(world.main), report.Phases()
     if world.main:
@@ -249,8 +265,9 @@ def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
         return studies.run(cfg, tasks, list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task)),
                            trainer, t_start)
     with phases("expert"):
-        expert = {t: suite.expert_success_rate(t, cfg.episodes_per_task, cfg.eval_seed) for t in tasks}
-    log("expert", **{f"success/{t}": v for t, v in expert.items()})
+        outcomes = {t: suite.expert_outcomes(t, cfg.episodes_per_task, cfg.eval_seed) for t in tasks}
+    expert, expert_out = {t: o[0] for t, o in outcomes.items()}, {t: o[1] for t, o in outcomes.items()}
+    log("expert", **{f"success/{t}": v for t, v in expert.items()}, **{f"out_of_steps/{t}": v for t, v in expert_out.items()})
 
     # -- training, and each policy's evaluation (every task, fixed execution, and Algorithm 1 for
     # the dense MoH) as soon as it is trained: `--jobs` workers, or every rank under torchrun --
@@ -298,7 +315,7 @@ def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
     # -- report: one set of files, replaced together --
     actions = cfg.representation if suite.origin is not None else "the env's actions as they are"
     result = {"config": dataclasses.asdict(cfg), **provenance.record(suite, world.size), "actions": actions,
-              "tasks": tasks, "expert_success": expert, "runs": runs,
+              "tasks": tasks, "expert_success": expert, "expert_out_of_steps": expert_out, "runs": runs,
               "comparisons": claims.default_comparisons(runs, tasks, cfg.n_exec), "gate_weights": alphas,
               "checkpoints_reused": n_cached, "policies_trained": len(names) - n_cached}
     with report.ResultSet(cfg.out) as files:
@@ -315,7 +332,7 @@ def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
 if __name__ == "__main__":
     try:
         main()
-    except (CheckpointError, FloatingPointError) as e:
+    except (CheckpointError, FloatingPointError, experts.DemonstrationError) as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(1) from None
     except KeyboardInterrupt:

@@ -314,7 +314,16 @@ def main(argv: list[str] | None = None) -> int:
             print(f"phase=suite {mutants[i].file}:{mutants[i].line} {mutants[i].what}: {s}", flush=True)
     md = report(mutants, status, time.perf_counter() - t0, files)
     if args.out:
-        Path(args.out).write_text(md)
+        sys.path.insert(0, str(ROOT))
+        import provenance
+
+        head = (f"# Mutation testing of the method files\n\nWhat `python benchmarks/mutate.py --out {args.out}` "
+                f"printed on {time.strftime('%Y-%m-%d')} at commit {provenance.commit()} ({args.jobs} workers on this "
+                "project's 2-core machine). It changes one token of the method code at a time (the kinds of change "
+                "are listed in the script's docstring), runs the method tests on each mutant and the whole suite on "
+                "what survives them; a mutant the suite kills is a change the spec notices. It does not run in CI "
+                "(it takes about an hour here); rerun it after changing a method file or its tests.\n\n")
+        Path(args.out).write_text(head + md)
     print(md)
     return 0
 

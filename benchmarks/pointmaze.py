@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import hashlib
 import io
 import json
 import sys
@@ -49,18 +50,30 @@ KP, KD, NOISE = 10.0, 1.0, 0.1  # D4RL's waypoint controller: force = KP (waypoi
 PX = 24  # pixels per maze cell in the pictures drawn here
 
 
-def check_maze_map(maze_map) -> list[list[int]]:
-    """A layout as gymnasium-robotics takes it: rows of 0 (free) and 1 (wall), closed by walls."""
+FREE = (0, "g", "r", "c")  # gymnasium-robotics' free cells: plain, goal, reset, and either (the Diverse mazes)
+STEPS_PER_CELL, MIN_STEPS = 50, 300  # a custom layout's default step limit (see `default_max_steps`)
+MAX_CELLS = 40 * 40  # larger layouts take MuJoCo minutes to build and the expert hours to run
+
+
+def _is_free(cell) -> bool:
+    return cell in FREE and not isinstance(cell, bool)
+
+
+def check_maze_map(maze_map) -> list[list]:
+    """A layout as gymnasium-robotics takes it: rows of 1 (wall) and free cells (0, or 'g', 'r',
+    'c' for goal, reset and either), closed by walls, every free cell reachable."""
     if (not isinstance(maze_map, list) or len(maze_map) < 3
             or any(not isinstance(row, list) or len(row) != len(maze_map[0]) for row in maze_map)
             or len(maze_map[0]) < 3):
         raise ValueError("maze_map: expected a list of at least 3 rows of equal length >= 3")
-    if any(cell not in (0, 1) or isinstance(cell, bool) for row in maze_map for cell in row):
-        raise ValueError("maze_map: expected cells of 0 (free) or 1 (wall)")
+    if len(maze_map) * len(maze_map[0]) > MAX_CELLS:
+        raise ValueError(f"maze_map: expected at most {MAX_CELLS} cells, got {len(maze_map)} x {len(maze_map[0])}")
+    if any(not (_is_free(cell) or (cell == 1 and not isinstance(cell, bool))) for row in maze_map for cell in row):
+        raise ValueError("maze_map: expected cells of 1 (wall), 0 (free), or 'g', 'r', 'c' (free goal/reset cells)")
     border = maze_map[0] + maze_map[-1] + [row[0] for row in maze_map] + [row[-1] for row in maze_map]
     if any(cell != 1 for cell in border):
         raise ValueError("maze_map: expected walls (1) all around the border")
-    free = [(r, c) for r, row in enumerate(maze_map) for c, cell in enumerate(row) if cell == 0]
+    free = [(r, c) for r, row in enumerate(maze_map) for c, cell in enumerate(row) if _is_free(cell)]
     if len(free) < 2:
         raise ValueError("maze_map: expected at least 2 free cells (a start and a goal)")
     if len(_distances(maze_map, free[0])) != len(free):
@@ -74,10 +87,19 @@ def _distances(maze_map, start: tuple[int, int]) -> dict[tuple[int, int], int]:
     while queue:
         r, c = queue.popleft()
         for nr, nc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
-            if maze_map[nr][nc] == 0 and (nr, nc) not in dist:
+            if _is_free(maze_map[nr][nc]) and (nr, nc) not in dist:
                 dist[nr, nc] = dist[r, c] + 1
                 queue.append((nr, nc))
     return dist
+
+
+def default_max_steps(maze_map) -> int:
+    """A custom layout's step limit: 50 steps per cell of its longest shortest route (the expert
+    averages about 21 steps a cell and needs at most 30 on the registered mazes), at least UMaze's
+    300. UMaze gives 300 (its registered limit), Medium 550 (600), Large 950 (800)."""
+    free = [(r, c) for r, row in enumerate(maze_map) for c, cell in enumerate(row) if _is_free(cell)]
+    longest = max(max(_distances(maze_map, cell).values()) for cell in free)
+    return max(MIN_STEPS, STEPS_PER_CELL * longest)
 
 
 class MazeEnv:
@@ -123,8 +145,8 @@ class MazeEnv:
             return None
         if self.last is None:
             raise gym.error.ResetNeeded("render() called before reset(): there is no scene to draw yet")
-        grid, px = np.array(self.maze.maze_map), PX
-        img = np.where(np.kron(grid, np.ones((px, px)))[..., None] == 1, 90, 245).repeat(3, -1).astype(np.uint8)
+        walls, px = np.array([[cell == 1 for cell in row] for row in self.maze.maze_map], dtype=float), PX
+        img = np.where(np.kron(walls, np.ones((px, px)))[..., None] == 1, 90, 245).repeat(3, -1).astype(np.uint8)
         yy, xx = np.mgrid[0:img.shape[0], 0:img.shape[1]]
 
         def disc(xy, radius, color):
@@ -177,19 +199,24 @@ class MazeSuite:
 
     obs_dim, act_dim, origin = OBS_DIM, ACT_DIM, None
     supports_studies = False
+    code_files = ("benchmarks/pointmaze.py",)  # beside provenance.CODE_FILES, what determines a maze run's numbers
 
     def __init__(self, env_id: str = MAZES[0], maze_map: list | None = None, max_steps: int | None = None):
         if env_id not in gym.registry or not env_id.startswith("PointMaze_"):
             raise ValueError(f"env: expected a registered PointMaze id (e.g. {', '.join(MAZES)}), got {env_id!r}")
         if max_steps is not None and (isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1):
             raise ValueError(f"max_steps: expected an int >= 1, got {max_steps!r}")
-        self.env_id, self.max_steps = env_id, max_steps
         self.maze_map = None if maze_map is None else check_maze_map(maze_map)
+        if max_steps is None and maze_map is not None:
+            max_steps = default_max_steps(self.maze_map)  # not the id's limit, which is meant for its own layout
+        self.env_id, self.max_steps = env_id, max_steps
         short = env_id.removeprefix("PointMaze_").rsplit("-v", 1)[0]
-        self.name = short if maze_map is None else f"{short}-custom"
+        layout = hashlib.sha1(json.dumps(self.maze_map).encode()).hexdigest()[:8] if maze_map is not None else ""
+        self.name = short if maze_map is None else f"{short}-custom-{layout}"  # the layout's identity
         self.tasks = (self.name,)
 
     def key(self) -> dict:
+        """The maze's identity: its id, layout, step limit (None: the id's) and the expert's noise."""
         return {"env": self.env_id, "maze_map": self.maze_map, "max_steps": self.max_steps, "expert_noise": NOISE}
 
     def make(self, task: str, render_mode: str | None = None) -> MazeEnv:
@@ -205,9 +232,12 @@ class MazeSuite:
         env = self.make(task)
         return experts.successful_episodes(lambda s: self.run_expert(s, env), n_episodes, seed, task)
 
-    def expert_success_rate(self, task: str, n_episodes: int, seed: int = 0) -> float:
+    def expert_outcomes(self, task: str, n_episodes: int, seed: int = 0) -> tuple[float, int]:
         env = self.make(task)
-        return float(np.mean([self.run_expert(seed + i, env)[1] for i in range(n_episodes)]))
+        return experts.expert_outcomes(lambda s: self.run_expert(s, env), n_episodes, seed)
+
+    def expert_success_rate(self, task: str, n_episodes: int, seed: int = 0) -> float:
+        return self.expert_outcomes(task, n_episodes, seed)[0]
 
     def expert_path(self, task: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
         env = self.make(task, render_mode="rgb_array")
@@ -221,10 +251,12 @@ class MazeSuite:
 def main(argv: list[str] | None = None) -> dict | float:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], add_help=False)
     parser.add_argument("--env", default=MAZES[0], help=f"a registered PointMaze id (default {MAZES[0]})")
-    parser.add_argument("--maze-map", default=None, help="a JSON file: a list of rows of 0 (free) and 1 (wall)")
-    parser.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the id's)")
+    parser.add_argument("--maze-map", default=None, help="a JSON file: a list of rows of 1 (wall) and 0 (free)")
+    parser.add_argument("--max-steps", type=int, default=None,
+                        help="episode step limit (default: the id's; a custom layout's from its size)")
     parser.add_argument("--expert-only", action="store_true", help="run only the expert; print its success rate")
-    parser.add_argument("--episodes", type=int, default=100, help="episodes of --expert-only")
+    parser.add_argument("--episodes", type=int, default=None, help="episodes of --expert-only (default 100)")
+    parser.add_argument("--eval-seed", type=int, default=100_000, help="first episode seed of --expert-only")
     parser.add_argument("-h", "--help", action="store_true")
     args, rest = parser.parse_known_args(argv)
     if args.help:
@@ -239,21 +271,36 @@ def main(argv: list[str] | None = None) -> dict | float:
             except (OSError, json.JSONDecodeError) as e:
                 raise ValueError(f"maze_map: cannot read {args.maze_map} as JSON ({e})") from None
         suite = MazeSuite(args.env, maze_map, args.max_steps)
-        if args.episodes < 1:
-            raise ValueError(f"episodes: expected an int >= 1, got {args.episodes}")
+        if args.expert_only and rest:
+            raise ValueError(f"--expert-only: runs the expert alone and takes no training flags, got {' '.join(rest)}")
+        if not args.expert_only and args.episodes is not None:
+            raise ValueError("--episodes: counts --expert-only's episodes; a training run takes --episodes-per-task")
+        episodes = 100 if args.episodes is None else args.episodes
+        if episodes < 1 or args.eval_seed < 0:
+            raise ValueError(f"--episodes, --eval-seed: expected >= 1 and >= 0, got {episodes} and {args.eval_seed}")
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
     if args.expert_only:
-        rate = suite.expert_success_rate(suite.name, args.episodes, seed=100_000)
-        print(f"expert_success={rate:.2f}")
+        rate, out_of_steps = suite.expert_outcomes(suite.name, episodes, seed=args.eval_seed)
+        print(f"expert_success={rate:.2f} out_of_steps={out_of_steps}")
         return rate
     import train_toy
 
+    rest = [*rest, "--eval-seed", str(args.eval_seed)]
     if not any(a == "--out" or a.startswith("--out=") for a in rest):
         rest += ["--out", f"runs/pointmaze-{suite.name}"]
     return train_toy.main(rest, suite)
 
 
+def main_cli(argv: list[str] | None = None):
+    """`main`, with an expert that cannot give the demonstrations reported in one line (exit 1)."""
+    try:
+        return main(argv)
+    except experts.DemonstrationError as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(1) from None
+
+
 if __name__ == "__main__":
-    main()
+    main_cli()

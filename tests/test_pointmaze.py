@@ -67,11 +67,12 @@ def test_episode_ends_on_success_and_reports_it():
 def test_custom_maze_map_runs_and_bad_maps_raise_value_error(tmp_path):
     corridor = [[1, 1, 1, 1, 1, 1], [1, 0, 0, 0, 0, 1], [1, 1, 1, 1, 1, 1]]
     suite = pm.MazeSuite(maze_map=corridor)
-    assert suite.name == "UMaze-custom" and suite.expert_success_rate(suite.name, 5) == 1.0
+    assert suite.name.startswith("UMaze-custom-") and suite.expert_success_rate(suite.name, 5) == 1.0
+    big = [[1] * 60] + [[1] + [0] * 58 + [1] for _ in range(58)] + [[1] * 60]
     for bad, why in [([[1, 1], [1, 1]], "rows"), ([[1, 1, 1], [1, 0, 0], [1, 1, 1]], "border"),
                      ([[1, 1, 1], [1, 2, 1], [1, 1, 1]], "cells"), ([[1, 1, 1], [1, 0, 1], [1, 1, 1]], "2 free"),
-                     ([[1, 1, 1, 1, 1], [1, 0, 1, 0, 1], [1, 1, 1, 1, 1]], "reachable")]:
-        with pytest.raises(ValueError, match="maze_map"):
+                     ([[1, 1, 1, 1, 1], [1, 0, 1, 0, 1], [1, 1, 1, 1, 1]], "reachable"), (big, "at most")]:
+        with pytest.raises(ValueError, match=f"maze_map: .*{why}"):
             pm.MazeSuite(maze_map=bad)
     with pytest.raises(ValueError, match="env"):
         pm.MazeSuite("CartPole-v1")
@@ -91,7 +92,47 @@ def test_studies_are_refused_on_a_maze_before_any_work(tmp_path, capsys):
 
 def test_expert_only_prints_its_success_rate_as_the_last_line(capsys):
     rate = pm.main(["--env", "PointMaze_UMaze-v3", "--expert-only", "--episodes", "4"])
-    assert capsys.readouterr().out.strip().splitlines()[-1] == f"expert_success={rate:.2f}" and rate >= 0.75
+    assert capsys.readouterr().out.strip().splitlines()[-1] == f"expert_success={rate:.2f} out_of_steps=0"
+    assert rate >= 0.75
+
+
+def test_expert_only_honours_the_episode_seeds_and_refuses_training_flags(capsys):
+    pm.main(["--expert-only", "--episodes", "3", "--eval-seed", "7", "--max-steps", "5"])
+    assert capsys.readouterr().out.strip().endswith("expert_success=0.00 out_of_steps=3")
+    for args, message in ((["--expert-only", "--train-steps", "5"], "--expert-only: runs the expert alone"),
+                          (["--episodes", "5", "--quick"], "--episodes: counts --expert-only's episodes")):
+        with pytest.raises(SystemExit) as e:
+            pm.main(args)
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and message in err and err.count("\n") == 1, err
+
+
+@pytest.mark.parametrize("env_id", ["PointMaze_Large_Diverse_G-v3", "PointMaze_Medium_Diverse_GR-v3"])
+def test_the_diverse_mazes_goal_and_reset_cells_are_free_for_the_expert_and_the_picture(env_id):
+    suite = pm.MazeSuite(env_id)
+    assert suite.expert_success_rate(suite.name, 30, seed=100_000) >= 0.99
+    env = suite.make(suite.name, render_mode="rgb_array")
+    env.reset(seed=0)
+    assert env.render().shape == (len(env.maze.maze_map) * pm.PX, len(env.maze.maze_map[0]) * pm.PX, 3)
+
+
+def test_a_custom_layouts_step_limit_follows_from_its_longest_route_and_names_it():
+    snake = [[1] * 11] + [[1] + ([0] * 9 if r % 4 in (0, 2) else ([1] * 8 + [0] if r % 4 == 1 else [0] + [1] * 8))
+                          + [1] for r in range(9)] + [[1] * 11]
+    suite = pm.MazeSuite(maze_map=snake)
+    longest = max(max(pm._distances(snake, c).values()) for c in pm._distances(snake, (1, 1)))
+    assert suite.max_steps == max(300, 50 * longest) > 300
+    assert suite.expert_success_rate(suite.name, 5, seed=100_000) == 1.0
+    assert pm.MazeSuite(maze_map=UMAZE).max_steps == 300  # UMaze's own layout: its registered limit
+    other = pm.MazeSuite(maze_map=[row[::-1] for row in UMAZE])
+    assert other.name != pm.MazeSuite(maze_map=UMAZE).name, "two layouts are two tasks"
+
+
+def test_a_step_limit_too_short_for_the_expert_is_one_line_saying_so(tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        pm.main_cli(["--max-steps", "5", "--quick", "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err
+    assert e.value.code == 1 and "ran out of steps" in err and err.count("\n") == 1, err
 
 
 def test_render_draws_walls_goal_and_agent():
@@ -108,6 +149,8 @@ def test_quick_run_writes_the_toys_outputs_for_a_maze(tmp_path):
     pm.main(["--env", "PointMaze_UMaze-v3", "--max-steps", "40", "--quick", "--jobs", "1", "--out", str(out)])
     res = json.loads((out / "results.json").read_text())
     assert res["suite"] == "UMaze" and res["tasks"] == ["UMaze"] and res["expert_success"]["UMaze"] >= 0
+    assert res["suite_key"]["max_steps"] == 40 and set(res["expert_out_of_steps"]) == {"UMaze"}
+    assert all(set(r["out_of_steps"]) == {"UMaze"} for r in res["runs"])
     assert res["actions"] == "the env's actions as they are" and "the env's actions" in (out / "results.md").read_text()
     names = {r["name"] for r in res["runs"]}
     assert {"H=10", "H=20", "H=30", "MoH{10,20,30}", "MoH{3..30}"} <= names

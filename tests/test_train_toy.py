@@ -285,7 +285,7 @@ def test_a_result_set_is_replaced_whole_or_not_at_all(tmp_path, monkeypatch):
         with report.ResultSet(tmp_path) as files:
             report.write_text(files.path("results.md"), "new")
             raise RuntimeError
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["results.json", "results.md"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".result-set", "results.json", "results.md"]
     assert (tmp_path / "results.md").read_text() == "old"
     real_replace = os.replace
 
@@ -304,7 +304,8 @@ def test_a_result_set_is_replaced_whole_or_not_at_all(tmp_path, monkeypatch):
     finally:
         monkeypatch.undo()
         signal.signal(signal.SIGINT, previous)
-    assert {p.name: p.read_text() for p in tmp_path.iterdir()} == {"results.md": "new", "results.json": "new"}
+    assert {p.name: p.read_text() for p in tmp_path.iterdir()} == {"results.md": "new", "results.json": "new",
+                                                                   ".result-set": "results.json\nresults.md\n"}
 
 
 @pytest.mark.parametrize("damage", ["extra tensor", "missing statistics", "wrong shape"])
@@ -384,21 +385,3 @@ def test_study_claims_read_each_interval_against_the_claim_and_the_margin():
     rows = tt.claims.study_claims(studies)
     assert rows["C5"]["verdict"] == "not held" and rows["C8"]["verdict"] == "not held"
     assert "(not held)" in rows["C5"]["ours"] and "(held)" in rows["C5"]["ours"]
-
-
-def _run(name, task, outcomes, throughput=5.0):
-    return {"name": name, "execution": "fixed", "r": None, "n_exec": 5, "seed": 0, "horizons": [10],
-            "episodes_per_task": len(outcomes), "success": {task: float(np.mean(outcomes))},
-            "outcomes": {task: outcomes}, "avg_success": float(np.mean(outcomes)), "throughput": throughput}
-
-
-def test_merged_runs_join_a_policy_over_every_files_tasks_and_drop_one_missing_anywhere():
-    a = {"tasks": ["A"], "runs": [_run("H=10", "A", [1, 1]), _run("H=30", "A", [0, 1])]}
-    b = {"tasks": ["B"], "runs": [_run("H=10", "B", [0, 0], throughput=7.0)]}
-    runs, tasks = report.merged_runs([a, b])
-    assert tasks == ["A", "B"] and [r["name"] for r in runs] == ["H=10"]
-    (r,) = runs
-    assert r["success"] == {"A": 1.0, "B": 0.0} and r["outcomes"] == {"A": [1, 1], "B": [0, 0]}
-    assert r["avg_success"] == 0.5 and r["throughput"] == 6.0
-    with pytest.raises(ValueError, match="results"):
-        report.merged_runs([a, a])

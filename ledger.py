@@ -1,0 +1,136 @@
+"""Results that accumulate: training seeds merged across runs, and mazes joined into one table.
+
+Reading order: plumbing for the results, after `provenance.py`, whose rule decides what may be
+combined; nothing here is the method.
+
+- `merge_seeds`: runs of the same config, benchmark, episodes and code on disjoint training seeds
+  (`--seeds 3 4 5` now, `--seeds 6 ... 19` later, possibly on another machine) become one result,
+  as if one run had trained every seed: its runs, comparisons and tables are those of all seeds.
+- `merge_tasks`: one result per maze (one task each) joined into one table whose average is over
+  the mazes, for runs of the same config, episodes, seeds and code.
+
+    python ledger.py seeds OUT.json A.json B.json ...   # writes the merged results.json
+    python ledger.py tasks A.json B.json ...            # prints the joined tables (markdown)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+import claims
+import provenance
+import report
+
+SUMMED = ("wall_seconds", "checkpoints_reused", "policies_trained")
+
+
+def merge_seeds(results: list[tuple[str, dict]]) -> dict:
+    """One default-run result from (label, result) pairs on disjoint training seeds; ValueError
+    naming the field when two are not comparable or share a seed."""
+    if len(results) < 2:
+        raise ValueError("results: expected at least two files to merge")
+    provenance.require_comparable(results, ("benchmark", "episodes", "protocol", "training", "code"))
+    seen: dict[int, str] = {}
+    for label, res in results:
+        if "runs" not in res:
+            raise ValueError(f"{label}: holds --study results; merge_seeds joins default runs")
+        names = sorted({r["name"] for r in res["runs"]})
+        first = sorted({r["name"] for r in results[0][1]["runs"]})
+        if names != first:
+            raise ValueError(f"policies: {results[0][0]} has {first}, {label} has {names}")
+        if res["expert_success"] != results[0][1]["expert_success"]:
+            raise ValueError(f"expert_success: {label} differs from {results[0][0]} on the same episodes")
+        for seed in res["config"]["seeds"]:
+            if seed in seen:
+                raise ValueError(f"seeds: training seed {seed} is in both {seen[seed]} and {label}")
+            seen[seed] = label
+    base = results[0][1]
+    cfg = {**base["config"], "seeds": sorted(seen)}
+    rank = {name: i for i, name in enumerate(dict.fromkeys(r["name"] for r in base["runs"]))}
+
+    def block(r: dict) -> int:  # train_toy's order: fixed execution, dynamic inference, matched fixed execution
+        return 0 if r["execution"] == "fixed" and r["n_exec"] == cfg["n_exec"] else 1 if r["execution"] == "dynamic" else 2
+
+    runs = sorted((r for _, res in results for r in res["runs"]), key=lambda r: (block(r), r["seed"], rank[r["name"]]))
+    phases: dict[str, float] = {}
+    for _, res in results:
+        for k, v in res.get("phase_seconds", {}).items():
+            phases[k] = phases.get(k, 0.0) + v
+    first_seed = min(seen)
+    gate = next(res["gate_weights"] for _, res in results if first_seed in res["config"]["seeds"])
+    merged = {**base, "config": cfg, "runs": runs, "gate_weights": gate, "phase_seconds": phases,
+              "comparisons": claims.default_comparisons(runs, base["tasks"], cfg["n_exec"]),
+              "merged_from": [{"file": label, "seeds": res["config"]["seeds"],
+                               "commit": res["provenance"]["commit"]} for label, res in results]}
+    merged.update({k: sum(res.get(k, 0) for _, res in results) for k in SUMMED})
+    return merged
+
+
+def merge_tasks(results: list[tuple[str, dict]]) -> tuple[list[dict], list[str]]:
+    """The runs of several results (one benchmark each, e.g. one maze each) as one run per
+    (policy, execution, seed) over all their tasks, and the tasks; a policy missing from any file
+    is left out. The average is then over the files' tasks."""
+    if len(results) < 2:
+        raise ValueError("results: expected at least two files to join")
+    if any(res["suite"] == "toy" for _, res in results):
+        raise ValueError("suite: merge_tasks joins the mazes of benchmarks/pointmaze.py, one task each; "
+                         "the toy's runs hold every task already")
+    provenance.require_comparable(results, ("episodes", "protocol", "training", "code", "seeds"))
+    tasks = [t for _, res in results for t in res["tasks"]]
+    if len(set(tasks)) != len(tasks):
+        raise ValueError(f"tasks: expected files with distinct tasks, got {tasks}")
+    merged: dict[tuple, dict] = {}
+    for _, res in results:
+        for r in res["runs"]:
+            key = (r["name"], r["execution"], r["r"], r["n_exec"], r["seed"])
+            m = merged.setdefault(key, {**r, "success": {}, "outcomes": {}, "out_of_steps": {}, "throughputs": []})
+            m["success"].update(r["success"])
+            m["outcomes"].update(r["outcomes"])
+            m["out_of_steps"].update(r.get("out_of_steps", {}))
+            m["throughputs"].append(r["throughput"])
+    out = []
+    for m in merged.values():
+        if set(m["out_of_steps"]) != set(tasks):
+            del m["out_of_steps"]  # a file that did not count them: the table says "—"
+        if set(m["success"]) == set(tasks):
+            m["avg_success"] = float(np.mean([m["success"][t] for t in tasks]))
+            m["throughput"] = float(np.mean(m.pop("throughputs")))
+            out.append(m)
+    return out, tasks
+
+
+def tasks_markdown(results: list[tuple[str, dict]]) -> str:
+    """One success table, the default comparisons and the experts over several results.json files."""
+    runs, tasks = merge_tasks(results)
+    cfg = results[0][1]["config"]
+    fixed, dense = report.main_and_dense(runs, cfg["n_exec"])
+    expert = {t: v for _, res in results for t, v in res["expert_success"].items()}
+    expert_out = {t: v for _, res in results for t, v in res.get("expert_out_of_steps", {}).items()}
+    n, seeds = cfg["episodes_per_task"], cfg["seeds"]
+    return (f"### Success rates ({n} episodes per task, training seeds {seeds}; fixed execution of {cfg['n_exec']})\n\n"
+            f"{report.success_table(fixed, tasks)}\n\n"
+            + (f"### Dynamic inference (MoH{{3..30}}, Algorithm 1)\n\n{report.success_table(dense, tasks)}\n\n"
+               if any(r["execution"] == "dynamic" for r in runs) else "")
+            + f"### Paired differences of success (points, a − b, 95% interval; see paired.py)\n\n"
+            f"{report.comparison_table(claims.default_comparisons(runs, tasks, cfg['n_exec']), tasks)}\n\n"
+            f"### Scripted expert (the same episode seeds)\n\n{report.expert_table(expert, n, expert_out if set(expert_out) == set(tasks) else None)}\n")
+
+
+if __name__ == "__main__":
+    import sys
+
+    usage = ("usage: python ledger.py seeds OUT.json A.json B.json ...  (merge disjoint training seeds)\n"
+             "       python ledger.py tasks A.json B.json ...           (one table over several mazes)")
+    args = sys.argv[1:]
+    if len(args) < 3 or args[0] not in ("seeds", "tasks") or (args[0] == "seeds" and len(args) < 4):
+        raise SystemExit(usage)
+    try:
+        if args[0] == "seeds":
+            out, files = args[1], args[2:]
+            merged = merge_seeds([(f, provenance.load(f, "runs")) for f in files])
+            report.write_json(out, merged)
+            print(f"merged training seeds {merged['config']['seeds']} of {len(files)} files into {out}")
+        else:
+            print(tasks_markdown([(f, provenance.load(f, "runs")) for f in args[1:]]))
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None

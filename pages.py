@@ -1,0 +1,155 @@
+"""Pasting a run's tables into README.md and docs/, between markers, so that no table is retyped.
+
+Reading order: plumbing for the pages; nothing here is the method. `<!-- NAME:start -->` and
+`<!-- NAME:end -->` enclose what a run printed. Pasting checks what it pastes (markdown with at
+least one table and no marker of its own: never a JSON file, an empty file or a page's own
+markers), changes every page that holds the marker or none of them, and refuses a page it could
+not write back as it found it (a symlink, a read-only file).
+
+    python pages.py MARKER FILE      # FILE: a run's results.md, claims.md or a table it printed
+    python pages.py --update         # remake every section of SOURCES from the committed results/
+    python pages.py --check          # which sections differ from their results (the suite runs it)
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import stat
+import sys
+from pathlib import Path
+
+from outputs import deferred_signals
+
+ROOT = Path(__file__).resolve().parent
+
+
+def check_pasteable(text: str, source: str) -> str:
+    """`text` stripped, or ValueError with one line saying why it is not a markdown table block."""
+    text = text.strip()
+    if not text:
+        raise ValueError(f"{source}: is empty; pasting it would wipe the section")
+    if "<!--" in text or "-->" in text:
+        raise ValueError(f"{source}: holds a marker comment itself; paste a run's results.md or claims.md")
+    if text[0] in "{[":
+        raise ValueError(f"{source}: looks like JSON; paste a run's results.md or claims.md, not its results.json")
+    if not re.search(r"^\|.*\|\s*$", text, re.M) or not re.search(r"^\|\s*-{3}", text, re.M):
+        raise ValueError(f"{source}: holds no markdown table (expected rows like '| a | b |' under '| --- | --- |')")
+    return text
+
+
+def replaced(doc: str, marker: str, text: str, page: str) -> str:
+    """`doc` with what stands between the marker's start and end comments replaced by `text`."""
+    start, end = f"<!-- {marker}:start -->", f"<!-- {marker}:end -->"
+    if doc.count(start) != 1 or doc.count(end) != 1 or doc.index(start) > doc.index(end):
+        raise ValueError(f"marker: {page} needs exactly one {start} followed by one {end}")
+    head, rest = doc.split(start, 1)
+    _, tail = rest.split(end, 1)
+    return f"{head}{start}\n{text}\n{end}{tail}"
+
+
+def documents_with(marker: str, root: str | Path = ROOT) -> list[Path]:
+    """README.md and the pages of docs/ that hold `<!-- marker:start -->`."""
+    root = Path(root)
+    pages = [root / "README.md", *sorted((root / "docs").glob("*.md"))]
+    return [p for p in pages if p.exists() and f"<!-- {marker}:start -->" in p.read_text()]
+
+
+def write_pages(new: dict[Path, str]) -> None:
+    """Replace each page's text, all or none: every page is checked and staged first."""
+    for page in new:
+        if page.is_symlink():
+            raise ValueError(f"page: {page} is a symlink; refusing to replace it with a file")
+        if not page.stat().st_mode & stat.S_IWUSR or not os.access(page.parent, os.W_OK):
+            raise ValueError(f"page: {page} is read-only; refusing to replace it")
+    staged = {}
+    try:
+        for page, text in new.items():
+            tmp = page.with_name(f".{page.name}.paste.tmp")
+            tmp.write_text(text)
+            os.chmod(tmp, page.stat().st_mode & 0o777)
+            staged[page] = tmp
+        with deferred_signals():
+            for page, tmp in staged.items():
+                os.replace(tmp, page)
+    finally:
+        for tmp in staged.values():
+            tmp.unlink(missing_ok=True)
+
+
+def paste(marker: str, source: Path, root: str | Path = ROOT) -> list[Path]:
+    """Paste the file `source` between the marker on every page that holds it; returns those pages."""
+    try:
+        text = check_pasteable(source.read_text(), str(source))
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f"{source}: cannot read it ({getattr(e, 'strerror', None) or e})") from None
+    pages = documents_with(marker, root)
+    if not pages:
+        raise ValueError(f"marker: no page of README.md or docs/ holds {marker!r}")
+    write_pages({p: replaced(p.read_text(), marker, text, str(p)) for p in pages})
+    return pages
+
+
+# ---------------------------------------------------------------------------------------
+# Every section made from the committed results (results/), so that a test can remake it
+# ---------------------------------------------------------------------------------------
+
+
+def _learning_curve() -> str:
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import learning_curve
+
+    return learning_curve.markdown(sorted(str(p) for p in (ROOT / "results/learning-curve").glob("lc-*.json")))
+
+
+def _committed(name: str):
+    """A table a benchmark printed, committed as it printed it."""
+    return lambda: (ROOT / "results" / name).read_text().strip()
+
+
+SOURCES = {
+    "learning-curve": _learning_curve,
+    "coverage": _committed("coverage.md"),
+}
+"""marker -> the function that makes its section's text from the committed results."""
+
+
+def section(doc: str, marker: str) -> str:
+    start, end = f"<!-- {marker}:start -->", f"<!-- {marker}:end -->"
+    return doc.split(start, 1)[1].split(end, 1)[0].strip()
+
+
+def stale(root: str | Path = ROOT) -> list[str]:
+    """'page: marker' for every section that differs from what its results make now."""
+    out = []
+    for marker, make in SOURCES.items():
+        text = make().strip()
+        out += [f"{page.relative_to(root)}: {marker}" for page in documents_with(marker, root)
+                if section(page.read_text(), marker) != text]
+    return out
+
+
+if __name__ == "__main__":
+    import sys
+
+    args = sys.argv[1:]
+    try:
+        if args == ["--check"]:
+            differ = stale()
+            print("\n".join(differ) if differ else "every section matches its committed results")
+            raise SystemExit(1 if differ else 0)
+        if args and args[0] == "--update":
+            for marker in args[1:] or list(SOURCES):
+                text = check_pasteable(SOURCES[marker](), marker)
+                pages = documents_with(marker)
+                write_pages({p: replaced(p.read_text(), marker, text, str(p)) for p in pages})
+                print(f"{marker}: {', '.join(str(p.relative_to(ROOT)) for p in pages) or 'on no page'}")
+            raise SystemExit(0)
+        if len(args) != 2:
+            raise SystemExit("usage: python pages.py MARKER FILE  (pastes FILE between the markers, in README.md or "
+                             "whichever page of docs/ holds them); python pages.py --update [MARKER ...] (remakes "
+                             "sections from results/); python pages.py --check")
+        for page in paste(args[0], Path(args[1])):
+            print(f"pasted {args[1]} into {page} ({args[0]})")
+    except (ValueError, KeyError) as e:
+        raise SystemExit(f"error: {e}") from None

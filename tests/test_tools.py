@@ -1,0 +1,314 @@
+"""Spec of the tools around a run: what may be combined (`provenance.py`, one rule for every
+reader), the readers' one-line errors (`claims.py`, `paired.py`, `ledger.py`), pasting into the
+pages (`pages.py`), and a run's ownership of its output folder (`outputs.py`). Each test is one
+of the probes an adversarial user ran, named after the rule it pins."""
+
+import copy
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import claims
+import ledger
+import outputs
+import pages
+import provenance
+import train_toy as tt
+import training
+from policy import PolicyConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+QUICK = ["--quick", "--jobs", "1", "--episodes-per-task", "2"]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """Two quick runs on disjoint training seeds and one on both, sharing their checkpoints."""
+    root = tmp_path_factory.mktemp("tools")
+    ckpt = str(root / "ckpt")
+    out = {}
+    for name, seeds in (("both", ["0", "1"]), ("zero", ["0"]), ("one", ["1"])):
+        tt.main([*QUICK, "--seeds", *seeds, "--ckpt-dir", ckpt, "--out", str(root / name)])
+        out[name] = root / name / "results.json"
+    return out
+
+
+def cli(*args):
+    proc = subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+def one_line_error(code, err, *needles):
+    assert code != 0 and err.startswith("error: ") and err.count("\n") == 1 and "Traceback" not in err, err
+    for needle in needles:
+        assert needle in err, err
+
+
+def saved(tmp_path, name, obj):
+    path = tmp_path / name
+    path.write_text(obj if isinstance(obj, str) else json.dumps(obj))
+    return str(path)
+
+
+# -- one rule, in one place ------------------------------------------------------------------
+
+
+def test_results_record_the_suite_the_code_fingerprint_and_the_commit(runs):
+    res = json.loads(runs["zero"].read_text())
+    assert res["suite"] == "toy" and res["suite_key"] == {}
+    assert res["provenance"]["fingerprint"] == provenance.fingerprint() and res["provenance"]["world_size"] == 1
+    assert res["provenance"]["commit"]
+
+
+def test_the_fingerprint_ignores_docstrings_and_comments_but_not_code(tmp_path, monkeypatch):
+    (tmp_path / "m.py").write_text('"""doc"""\ndef f():\n    """doc"""\n    return 1  # note\n')
+    monkeypatch.setattr(provenance, "ROOT", tmp_path)
+    monkeypatch.setattr(provenance, "CODE_FILES", ("m.py",))
+    base = provenance.fingerprint()
+    (tmp_path / "m.py").write_text('"""other"""\n\ndef f():\n    return 1\n')
+    assert provenance.fingerprint() == base
+    (tmp_path / "m.py").write_text('def f():\n    return 2\n')
+    assert provenance.fingerprint() != base
+
+
+@pytest.mark.parametrize("path, value, field", [("config.train_steps", 13, "config.train_steps"),
+                                                ("config.eval_seed", 5, "config.eval_seed"),
+                                                ("suite_key", {"maze_map": [[1]]}, "suite_key"),
+                                                ("provenance.fingerprint", "0" * 16, "provenance.fingerprint")])
+def test_results_that_differ_in_a_group_are_refused_naming_the_field(runs, path, value, field):
+    a = json.loads(runs["zero"].read_text())
+    b = copy.deepcopy(a)
+    *parents, last = path.split(".")
+    target = b
+    for part in parents:
+        target = target[part]
+    target[last] = value
+    with pytest.raises(ValueError, match=f"^{field}: A has .*, B has "):
+        provenance.require_comparable([("A", a), ("B", b)], tuple(provenance.GROUPS))
+
+
+# -- claims.py --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("content, message", [("", "empty"), ('{"config": {', "not valid JSON"), ("{}", "not a results"),
+                                              ("[]", "not a results")])
+def test_claims_refuses_an_empty_truncated_or_foreign_file_in_one_line(tmp_path, content, message):
+    one_line_error(*cli("claims.py", saved(tmp_path, "r.json", content))[::2], message)
+
+
+def test_claims_refuses_files_in_the_wrong_places_and_runs_that_cannot_decide(runs, tmp_path):
+    res = json.loads(runs["zero"].read_text())
+    study = {k: v for k, v in res.items() if k != "runs"} | {"studies": {}}
+    one_line_error(*cli("claims.py", saved(tmp_path, "s.json", study))[::2], "holds --study results")
+    one_line_error(*cli("claims.py", str(runs["zero"]), str(runs["zero"]))[::2], "expected a --study run")
+    lacking = {**res, "runs": [r for r in res["runs"] if r["name"] != "H=20"]}
+    one_line_error(*cli("claims.py", saved(tmp_path, "l.json", lacking))[::2], "lacks H=20")
+    maze = {**res, "tasks": ["UMaze"], "suite": "UMaze"}
+    one_line_error(*cli("claims.py", saved(tmp_path, "m.json", maze))[::2], "lacks task reach")
+
+
+def test_claims_refuses_a_study_of_other_episodes_or_config(runs, tmp_path):
+    res = json.loads(runs["zero"].read_text())
+    for field, value in (("episodes_per_task", 3), ("train_steps", 99)):
+        study = {k: v for k, v in res.items() if k != "runs"} | {"studies": {}}
+        study["config"] = {**study["config"], field: value}
+        one_line_error(*cli("claims.py", str(runs["zero"]), saved(tmp_path, "s.json", study))[::2], f"config.{field}")
+
+
+def test_an_undecided_row_without_any_difference_is_not_sized_and_c4_names_the_real_throughputs(runs):
+    res = json.loads(runs["both"].read_text())
+    same = copy.deepcopy(res)
+    for r in same["runs"]:
+        if r["name"] == "H=30":
+            r["outcomes"] = next(x for x in same["runs"] if x["name"] == "H=10" and x["seed"] == r["seed"])["outcomes"]
+    row = next(r for r in claims.default_claims(same) if r["id"] == "C1a")
+    assert claims.evidence_needed(same["runs"], same["tasks"], {**row, "verdict": "undecided"}).startswith("no difference")
+    c4 = next(r for r in claims.default_claims(res) if r["id"] == "C4")
+    assert c4["b"] == "H=30" and c4["kind"] == "non-inferior" and "against 5)" in c4["claim"]
+    two = copy.deepcopy(res)
+    for r in two["runs"]:
+        if r["execution"] == "fixed" and r["n_exec"] == 5:
+            r["n_exec"], r["throughput"] = 2, 2.0
+    two["config"]["n_exec"] = 2
+    assert "against 2)" in next(r for r in claims.default_claims(two) if r["id"] == "C4")["claim"]
+
+
+# -- paired.py and ledger.py ------------------------------------------------------------------
+
+
+def test_paired_refuses_an_empty_file_and_two_mazes_of_different_layouts(runs, tmp_path):
+    one_line_error(*cli("paired.py", saved(tmp_path, "e.json", ""), "H=10", str(runs["zero"]), "H=10")[::2], "empty")
+    res = json.loads(runs["zero"].read_text())
+    a = {**res, "suite": "UMaze-custom-aaaa", "suite_key": {"maze_map": [[1, 0]]}, "tasks": ["UMaze-custom-aaaa"]}
+    b = {**a, "suite_key": {"maze_map": [[0, 1]]}}
+    one_line_error(*cli("paired.py", saved(tmp_path, "a.json", a), "H=10", saved(tmp_path, "b.json", b), "H=10")[::2],
+                   "suite_key")
+    code, out, _ = cli("paired.py", str(runs["zero"]), "H=10", str(runs["zero"]), "H=30")
+    assert code == 0 and "| average |" in out
+
+
+def test_merged_seeds_equal_the_run_that_trained_them_together(runs):
+    both = json.loads(runs["both"].read_text())
+    merged = ledger.merge_seeds([(str(runs["zero"]), json.loads(runs["zero"].read_text())),
+                                 (str(runs["one"]), json.loads(runs["one"].read_text()))])
+    assert merged["config"]["seeds"] == [0, 1] and merged["runs"] == both["runs"]
+    assert merged["comparisons"] == both["comparisons"] and merged["gate_weights"] == both["gate_weights"]
+    assert [m["seeds"] for m in merged["merged_from"]] == [[0], [1]]
+
+
+def test_merging_refuses_shared_seeds_other_fingerprints_and_other_configs(runs):
+    zero, one = (json.loads(runs[k].read_text()) for k in ("zero", "one"))
+    with pytest.raises(ValueError, match="^seeds: training seed 0 is in both"):
+        ledger.merge_seeds([("A", zero), ("B", zero)])
+    for path, value in (("provenance", {**one["provenance"], "fingerprint": "f" * 16}),
+                        ("config", {**one["config"], "lr": 0.1})):
+        with pytest.raises(ValueError, match="cannot be combined"):
+            ledger.merge_seeds([("A", zero), ("B", {**one, path: value})])
+    with pytest.raises(ValueError, match="^policies: "):
+        ledger.merge_seeds([("A", zero), ("B", {**one, "runs": [r for r in one["runs"] if r["name"] != "H=10"]})])
+
+
+def test_joined_mazes_hold_a_policy_over_every_files_task_and_drop_one_missing_anywhere(runs):
+    res = json.loads(runs["zero"].read_text())
+
+    def run(name, task, outcomes, throughput=5.0):
+        return {"name": name, "execution": "fixed", "r": None, "n_exec": 5, "seed": 0, "horizons": [10],
+                "episodes_per_task": len(outcomes), "success": {task: sum(outcomes) / len(outcomes)},
+                "outcomes": {task: outcomes}, "out_of_steps": {task: 0}, "throughput": throughput}
+
+    a = {**res, "suite": "A", "tasks": ["A"], "runs": [run("H=10", "A", [1, 1]), run("H=30", "A", [0, 1])]}
+    b = {**res, "suite": "B", "tasks": ["B"], "runs": [run("H=10", "B", [0, 0], throughput=7.0)]}
+    joined, tasks = ledger.merge_tasks([("a", a), ("b", b)])
+    assert tasks == ["A", "B"] and [r["name"] for r in joined] == ["H=10"]
+    (r,) = joined
+    assert r["success"] == {"A": 1.0, "B": 0.0} and r["outcomes"] == {"A": [1, 1], "B": [0, 0]}
+    assert r["avg_success"] == 0.5 and r["throughput"] == 6.0 and r["out_of_steps"] == {"A": 0, "B": 0}
+
+
+def test_joining_mazes_refuses_the_toy_other_seeds_other_episodes_and_duplicate_tasks(runs, tmp_path):
+    res = json.loads(runs["zero"].read_text())
+    maze = lambda name, **cfg: {**res, "suite": name, "tasks": [name], "config": {**res["config"], **cfg},  # noqa: E731
+                                "runs": [{**r, "success": {name: 0.5}, "outcomes": {name: [1, 0]},
+                                          "out_of_steps": {name: 1}} for r in res["runs"]],
+                                "expert_success": {name: 1.0}, "expert_out_of_steps": {name: 0}}
+    a, b = maze("UMaze"), maze("Medium")
+    assert "| H=10 |" in ledger.tasks_markdown([("a", a), ("b", b)])
+    for other, message in ((res, "^suite: "), (maze("Medium", seeds=[1]), "^config.seeds: "),
+                           (maze("Medium", episodes_per_task=3), "^config.episodes_per_task: "),
+                           (maze("UMaze"), "^tasks: expected files with distinct tasks")):
+        with pytest.raises(ValueError, match=message):
+            ledger.merge_tasks([("a", a), ("b", other)])
+    one_line_error(*cli("ledger.py", "tasks", str(tmp_path / "missing.json"), str(runs["zero"]))[::2], "cannot read")
+
+
+# -- pages.py ---------------------------------------------------------------------------------
+
+
+@pytest.fixture()
+def site(tmp_path):
+    (tmp_path / "docs").mkdir()
+    for page in ("README.md", "docs/a.md"):
+        (tmp_path / page).write_text("intro\n<!-- t:start -->\n| old |\n| --- |\n<!-- t:end -->\noutro\n")
+    return tmp_path
+
+
+def test_pasting_replaces_the_section_on_every_page_that_holds_the_marker(site):
+    src = site / "new.md"
+    src.write_text("### heading\n\n| a | b |\n| --- | --- |\n| 1 | 2 |\n")
+    assert pages.paste("t", src, site) == [site / "README.md", site / "docs/a.md"]
+    assert (site / "docs/a.md").read_text() == ("intro\n<!-- t:start -->\n### heading\n\n| a | b |\n| --- | --- |\n"
+                                                 "| 1 | 2 |\n<!-- t:end -->\noutro\n")
+
+
+@pytest.mark.parametrize("content, message", [("", "is empty"), ('{"runs": []}', "looks like JSON"),
+                                              ("| a |\n| --- |\n<!-- t:end -->", "marker comment"),
+                                              ("just words", "no markdown table")])
+def test_pasting_refuses_what_is_not_a_table_block(site, content, message):
+    src = site / "src.md"
+    src.write_text(content)
+    with pytest.raises(ValueError, match=message):
+        pages.paste("t", src, site)
+    assert "| old |" in (site / "README.md").read_text()
+
+
+def test_a_multi_page_paste_is_all_or_nothing(site):
+    (site / "docs/a.md").write_text("<!-- t:end -->\n<!-- t:start -->\n")  # a misplaced marker on the second page
+    src = site / "src.md"
+    src.write_text("| a |\n| --- |\n")
+    with pytest.raises(ValueError, match="exactly one"):
+        pages.paste("t", src, site)
+    assert "| old |" in (site / "README.md").read_text(), "the first page must not change either"
+
+
+def test_pasting_refuses_a_read_only_or_symlinked_page(site):
+    src = site / "src.md"
+    src.write_text("| a |\n| --- |\n")
+    os.chmod(site / "docs/a.md", 0o444)  # read-only by its mode, whoever runs the tests (root may write anyway)
+    with pytest.raises(ValueError, match="read-only"):
+        pages.paste("t", src, site)
+    assert "| old |" in (site / "README.md").read_text()
+
+
+def test_pasting_refuses_a_symlinked_page(site):
+    src = site / "src.md"
+    src.write_text("| a |\n| --- |\n")
+    (site / "docs/real.md").write_text((site / "docs/a.md").read_text())
+    (site / "docs/a.md").unlink()
+    (site / "docs/a.md").symlink_to(site / "docs/real.md")
+    with pytest.raises(ValueError, match="symlink"):
+        pages.paste("t", src, site)
+    assert "| old |" in (site / "README.md").read_text()
+
+
+# -- a run owns its folder ------------------------------------------------------------------
+
+
+def test_a_rerun_into_a_used_folder_leaves_no_file_of_the_earlier_run(runs, tmp_path):
+    out = tmp_path / "run"
+    shutil.copytree(runs["zero"].parent, out)
+    assert (out / "claims.md").exists() and (out / "fig_dynamic.png").exists()
+    tt.main([*QUICK, "--policies", "H=10", "H=20", "--ckpt-dir", str(runs["zero"].parents[1] / "ckpt"),
+             "--out", str(out)])
+    assert not (out / "claims.md").exists() and not (out / "fig_dynamic.png").exists()
+    assert not (out / "fig_gate_weights.png").exists() and (out / "results.md").exists()
+
+
+def test_a_second_run_on_a_held_folder_is_refused_and_a_dead_holder_leaves_no_lock(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    lock = outputs.FolderLock(out)
+    with pytest.raises(SystemExit) as stop:
+        tt.main([*QUICK, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and "is in use by another run" in err and err.count("\n") == 1
+    lock.release()
+    holder = subprocess.Popen([sys.executable, "-c", "import outputs, sys, time; outputs.FolderLock(sys.argv[1]); "
+                               "print('held', flush=True); time.sleep(60)", str(out)], cwd=ROOT, stdout=subprocess.PIPE)
+    assert holder.stdout.readline().strip() == b"held"
+    holder.kill()
+    holder.wait()
+    outputs.FolderLock(out).release()  # the killed holder's lock went with it
+
+
+def test_checkpoint_keys_hold_the_world_size_and_the_balance_statistics_mode():
+    cfg = tt.Config(out="o", ckpt_dir="c")
+    pcfg = PolicyConfig(obs_dim=1, act_dim=1)
+    one = training.train_key(pcfg, cfg, 0)
+    two_global = training.train_key(pcfg, cfg, 0, world_size=2)
+    two_local = training.train_key(pcfg, tt.Config(out="o", ckpt_dir="c", balance_stats="local"), 0, world_size=2)
+    assert one != two_global != two_local and two_local["balance_stats"] == "local"
+    assert training.train_key(pcfg, tt.Config(out="o", ckpt_dir="c", balance_stats="local"), 0) == one
+
+
+@pytest.mark.parametrize("args, message", [(["--episodes-per-task", "1"], "--episodes-per-task: expected an integer >= 2"),
+                                           (["--study", "ate", "--policies", "H=10"], "--policies would be ignored")])
+def test_a_run_refuses_settings_it_cannot_report_or_would_ignore(args, message, tmp_path, capsys):
+    with pytest.raises(SystemExit) as stop:
+        tt.main([*args, "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and message in err and err.count("\n") == 1, err
