@@ -1,0 +1,138 @@
+"""The learning curve of decision 4 (docs/benchmark.md): single horizons against training steps.
+
+Reading order: a design tool beside `train_toy.py`, whose runs it reads; nothing here is the
+method. Each input is one `train_toy.py --policies H=10 H=20 H=30 --train-steps S` run on the
+validation episodes; the runs must differ in nothing but their training steps (`provenance.py`).
+Prints the curve (three-seed mean +- std of each horizon's average success), the paired
+differences the decision reads (the best single horizon at the largest S against each smaller S),
+the differences between consecutive S, and H=10 - H=30 at each S; draws the curve with its
+intervals.
+
+    python benchmarks/learning_curve.py results/learning-curve/lc-*.json --figure docs/fig_learning_curve.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import paired  # noqa: E402
+import provenance  # noqa: E402
+
+HORIZONS = ("H=10", "H=20", "H=30")
+
+
+def load_curve(files: list[str]) -> tuple[list[int], list[dict], list[str]]:
+    """The training steps (sorted), the runs of every file relabeled 'NAME @S', and the tasks."""
+    results = [(f, provenance.load(f, "runs")) for f in files]
+    steps = [res["config"]["train_steps"] for _, res in results]
+    if len(set(steps)) != len(steps):
+        raise ValueError(f"train_steps: expected one file per training length, got {steps}")
+    for (f, res), s in zip(results, steps):  # the same runs but for the steps
+        other = {**res, "config": {**res["config"], "train_steps": steps[0]}}
+        provenance.require_comparable([(results[0][0], results[0][1]), (f, other)], tuple(provenance.GROUPS))
+    runs = [{**r, "name": f"{r['name']} @{s}"} for (_, res), s in zip(results, steps) for r in res["runs"]
+            if r["execution"] == "fixed"]
+    return sorted(steps), runs, results[0][1]["tasks"]
+
+
+def _mean_std(runs: list[dict], name: str) -> str:
+    vals = [100 * r["avg_success"] for r in runs if r["name"] == name]
+    return f"{np.mean(vals):.1f} ± {np.std(vals):.1f}"
+
+
+def _pts(c: dict) -> str:
+    return f"{100 * c['diff']:+.1f} [{100 * c['ci95'][0]:+.1f}, {100 * c['ci95'][1]:+.1f}]"
+
+
+def best_horizon(steps: list[int], runs: list[dict]) -> str:
+    """The single horizon with the highest mean average success at the largest S (rule 1)."""
+    return max(HORIZONS, key=lambda h: np.mean([r["avg_success"] for r in runs if r["name"] == f"{h} @{steps[-1]}"]))
+
+
+def markdown(files: list[str]) -> str:
+    steps, runs, tasks = load_curve(files)
+    seeds = sorted({r["seed"] for r in runs})
+    best, top = best_horizon(steps, runs), steps[-1]
+    lines = ["| training steps | " + " | ".join(HORIZONS) + f" | {best} − {best} @{top} | verdict |",
+             "| --- " * (len(HORIZONS) + 3) + "|"]
+    plateau = None
+    for s in steps:
+        cells = [_mean_std(runs, f"{h} @{s}") for h in HORIZONS]
+        if s == top:
+            lines.append(f"| {s} | " + " | ".join(cells) + " | — | — |")
+            continue
+        (c,) = paired.compare(runs, f"{best} @{s}", f"{best} @{top}", tasks, only=["average"])
+        v = paired.verdict(c["ci95"], +1, "level")
+        plateau = plateau or (s if v == "held" else None)
+        lines.append(f"| {s} | " + " | ".join(cells) + f" | {_pts(c)} | {'level' if v == 'held' else 'not level'} |")
+    rule3 = next((s for s in steps[:-1] if paired.compare(runs, f"{best} @{s}", f"{best} @{top}", tasks,
+                                                         only=["average"])[0]["diff"] >= -paired.MARGIN / 2), top)
+    consecutive = ["| horizon | " + " | ".join(f"{a} → {b}" for a, b in zip(steps, steps[1:])) + " |",
+                   "| --- " * len(steps) + "|"]
+    for h in HORIZONS:
+        cells = [_pts(paired.compare(runs, f"{h} @{b}", f"{h} @{a}", tasks, only=["average"])[0])
+                 for a, b in zip(steps, steps[1:])]
+        consecutive.append(f"| {h} | " + " | ".join(cells) + " |")
+    gap = ["| training steps | " + " | ".join(f"{t}" for t in [*tasks, "average"]) + " |",
+           "| --- " * (len(tasks) + 2) + "|"]
+    for s in steps:
+        cells = [_pts(c) for c in paired.compare(runs, f"H=10 @{s}", f"H=30 @{s}", tasks)]
+        gap.append(f"| {s} | " + " | ".join(cells) + " |")
+    return (f"### Average success (%) against training steps, mean ± std over training seeds {seeds}; "
+            f"the best single horizon at {top} steps, {best}, against itself at each S (points, 95% interval)\n\n"
+            + "\n".join(lines)
+            + f"\n\nPlateau by rule 2 (level within ±{100 * paired.MARGIN:.0f} points of {top} steps): "
+            + (f"**{plateau} steps**" if plateau else "**not shown** at any smaller S")
+            + f". Estimate by rule 3 (the smallest S within −{100 * paired.MARGIN / 2:.0f} point of {top} steps): "
+            + f"**{rule3} steps**.\n\n"
+            + "### Each horizon from one training length to the next (points, 95% interval, average over tasks)\n\n"
+            + "\n".join(consecutive)
+            + "\n\n### H=10 − H=30 at each training length (points, 95% interval)\n\n" + "\n".join(gap) + "\n")
+
+
+def figure(files: list[str], path: str) -> None:
+    """Average success against training steps for each horizon: mean over seeds with a 95%
+    t-interval over the seeds' averages, on an axis from 0 to 100 %."""
+    import report
+
+    steps, runs, _ = load_curve(files)
+    seeds = sorted({r["seed"] for r in runs})
+    plt = report.pyplot()
+    fig, ax = plt.subplots(figsize=(5, 3.4))
+    for i, h in enumerate(HORIZONS):
+        vals = [np.array([100 * r["avg_success"] for r in runs if r["name"] == f"{h} @{s}"]) for s in steps]
+        mean = [v.mean() for v in vals]
+        half = [paired.t_quantile(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)) for v in vals]
+        ax.errorbar(steps, mean, yerr=half, marker="o", capsize=3, color=f"C{i}", label=h)
+    ax.set_xscale("log")
+    ax.set_xticks(steps, [str(s) for s in steps])
+    ax.set_ylim(0, 100)
+    ax.set_xlabel("training steps (batch 64)")
+    ax.set_ylabel("average success, % (validation)")
+    ax.set_title(f"single horizons, seeds {seeds[0]}–{seeds[-1]}, {runs[0]['episodes_per_task']} episodes per task; "
+                 "bars: 95 % over seeds", fontsize=7)
+    ax.legend(fontsize=7)
+    report.save_figure(fig, path)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("files", nargs="+", help="results.json of the runs, one per training length")
+    parser.add_argument("--figure", default="", help="also draw the curve to this PNG")
+    args = parser.parse_args(argv)
+    try:
+        print(markdown(args.files), end="")
+        if args.figure:
+            figure(args.files, args.figure)
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
+
+
+if __name__ == "__main__":
+    main()
