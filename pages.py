@@ -123,9 +123,9 @@ def stale(root: str | Path = ROOT) -> list[str]:
     """'page: marker' for every section that differs from what its results make now."""
     out = []
     for marker, make in SOURCES.items():
-        text = make().strip()
-        out += [f"{page.relative_to(root)}: {marker}" for page in documents_with(marker, root)
-                if section(page.read_text(), marker) != text]
+        holders = documents_with(marker, root)
+        text = make().strip() if holders else ""
+        out += [f"{page.relative_to(root)}: {marker}" for page in holders if section(page.read_text(), marker) != text]
     return out
 
 

@@ -56,3 +56,11 @@ def test_paste_markers_come_in_pairs_and_never_nest(page):
     assert open_marker is None, f"{page.name}: {open_marker!r} never ends"
     names = [n for n, k in tags if k == "start"]
     assert len(names) == len(set(names)), f"{page.name}: a marker appears twice"
+
+
+def test_every_section_made_from_committed_results_matches_them():
+    """A table on a page whose results are in results/ is what those results make now
+    (`python pages.py --update` remakes them); a page its results no longer give fails here."""
+    import pages
+
+    assert pages.stale(ROOT) == []
