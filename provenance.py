@@ -81,8 +81,23 @@ def commit() -> str:
     return head + ("+dirty" if dirty else "")
 
 
+class CodeChangedError(RuntimeError):
+    """The code on disk changed after the run started: its numbers would not be of its fingerprint."""
+
+
+def check_unchanged(expected: str, extra_files: tuple[str, ...] = ()) -> None:
+    """Raise CodeChangedError unless the code on disk still has the fingerprint `expected` (a
+    worker process checks this before each job, so a run never mixes two versions of the code)."""
+    now = fingerprint(extra_files)
+    if now != expected:
+        raise CodeChangedError(f"the code changed on disk after this run started (fingerprint {expected}, now {now}); "
+                               "rerun it, or run long jobs from a git worktree of a fixed commit")
+
+
 def record(suite, world_size: int) -> dict:
-    """What a results.json stores beside its config: the suite's identity and the provenance."""
+    """What a results.json stores beside its config: the suite's identity and the provenance. Call
+    it when the run starts, so that the fingerprint is of the code that runs, not of files edited
+    while it ran."""
     return {"suite": suite.name, "suite_key": suite.key(),
             "provenance": {"commit": commit(), "fingerprint": fingerprint(getattr(suite, "code_files", ())),
                            "world_size": world_size}}

@@ -40,7 +40,6 @@ import torch
 
 import experts
 import paired
-import provenance
 import report
 import toy_env
 import training
@@ -317,7 +316,8 @@ NEEDS = {"dynamic": [(DENSE, None)], "l1-error": [(n, None) for n in SINGLES], "
          "max-horizon": [(n, None) for _, n in MAX_HORIZON], "gate-weights": [(DENSE, None), (NO_BAL, None)]}
 
 
-def run(cfg, tasks: list[str], eval_seeds: list[int], trainer: training.Trainer, t_start: float) -> dict:
+def run(cfg, tasks: list[str], eval_seeds: list[int], trainer: training.Trainer, t_start: float,
+        record: dict) -> dict:
     """`--study`: each study of cfg.study on the policies `trainer` loads or trains; writes
     results.md and results.json (under the key "studies") to cfg.out. Every needed policy that
     has no checkpoint yet is trained first, `--jobs` at a time (`training.Trainer.pretrain`)."""
@@ -349,7 +349,7 @@ def run(cfg, tasks: list[str], eval_seeds: list[int], trainer: training.Trainer,
         md = "\n".join(sections) + f"\nwall time: {wall:.0f} s\n"
         print("\n" + md, flush=True)
         report.write_text(files.path("results.md"), md)
-        result = {"config": dataclasses.asdict(cfg), **provenance.record(trainer.suite, 1), "tasks": tasks,
+        result = {"config": dataclasses.asdict(cfg), **record, "tasks": tasks,
                   "wall_seconds": wall, "studies": records}
         report.write_json(files.path("results.json"), result)
     trainer.log("done", out=cfg.out, wall_s=wall)

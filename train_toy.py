@@ -234,14 +234,16 @@ def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
             lock.release()
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
+    # what determines the numbers, read now, while the code that runs is the code on disk
+    record = provenance.record(suite, world.size)
     try:
-        return _run(cfg, world, suite)
+        return _run(cfg, world, suite, record)
     finally:
         for lock in locks:
             lock.release()
 
 
-def _run(cfg: Config, world: distributed.World, suite) -> dict:
+def _run(cfg: Config, world: distributed.World, suite, record: dict) -> dict:
     torch.set_num_threads(cfg.threads)
     t_start, log, phases = time.perf_counter(), Log(world.main), report.Phases()
     if world.main:
@@ -254,7 +256,8 @@ def _run(cfg: Config, world: distributed.World, suite) -> dict:
     # Chunks as long as the longest policy needs (a policy trains on their first H steps); the
     # statistics come from the default run's 30-step chunks, whatever policies are trained.
     H_data = max(SPECS[n]["horizons"][-1] for n in [*cfg.policy_names(), *SINGLES])
-    trainer = Trainer(cfg, SPECS, world, log, suite, chunk_len=H_data, stats_len=max(hs[-1] for _, hs in POLICIES))
+    trainer = Trainer(cfg, SPECS, world, log, suite, chunk_len=H_data, stats_len=max(hs[-1] for _, hs in POLICIES),
+                      fingerprint=record["provenance"]["fingerprint"])
     with phases("demonstrations"):
         first = trainer.data(cfg.seeds[0])  # the other seeds' are built where they are trained
     log("data", seed=cfg.seeds[0], samples=len(first.obs), chunk=H_data, fill="last-action",
@@ -263,7 +266,7 @@ def _run(cfg: Config, world: distributed.World, suite) -> dict:
         if world.size > 1:
             raise SystemExit("error: --study runs in one process, not under torchrun")
         return studies.run(cfg, tasks, list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task)),
-                           trainer, t_start)
+                           trainer, t_start, record)
     with phases("expert"):
         outcomes = {t: suite.expert_outcomes(t, cfg.episodes_per_task, cfg.eval_seed) for t in tasks}
     expert, expert_out = {t: o[0] for t, o in outcomes.items()}, {t: o[1] for t, o in outcomes.items()}
@@ -314,7 +317,7 @@ def _run(cfg: Config, world: distributed.World, suite) -> dict:
 
     # -- report: one set of files, replaced together --
     actions = cfg.representation if suite.origin is not None else "the env's actions as they are"
-    result = {"config": dataclasses.asdict(cfg), **provenance.record(suite, world.size), "actions": actions,
+    result = {"config": dataclasses.asdict(cfg), **record, "actions": actions,
               "tasks": tasks, "expert_success": expert, "expert_out_of_steps": expert_out, "runs": runs,
               "comparisons": claims.default_comparisons(runs, tasks, cfg.n_exec), "gate_weights": alphas,
               "checkpoints_reused": n_cached, "policies_trained": len(names) - n_cached}
@@ -332,7 +335,7 @@ def _run(cfg: Config, world: distributed.World, suite) -> dict:
 if __name__ == "__main__":
     try:
         main()
-    except (CheckpointError, FloatingPointError, experts.DemonstrationError) as e:
+    except (CheckpointError, FloatingPointError, experts.DemonstrationError, provenance.CodeChangedError) as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(1) from None
     except KeyboardInterrupt:

@@ -26,6 +26,7 @@ from torch import Tensor
 
 import distributed
 import experts
+import provenance
 from checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from data import normalized_dataset
 from flow import sample_tau
@@ -175,6 +176,7 @@ class Trainer:
     suite: object = experts.TOY  # the benchmark: its tasks, observation and action sizes, its key
     chunk_len: int = 30  # H_data: the chunks' length, the longest horizon a run trains
     stats_len: int = 30  # the normalization pools the chunks' first stats_len steps (data.normalized_dataset)
+    fingerprint: str = ""  # the run's code (provenance.record); a worker refuses jobs once the code on disk differs
 
     def data(self, seed: int) -> Dataset:
         """Training seed `seed`'s demonstrations (from episode seed `demo_seed(seed)` on) and chunks."""
@@ -284,6 +286,8 @@ class Trainer:
 
 def _in_worker(job):
     fn, trainer, args = job
+    if trainer.fingerprint:
+        provenance.check_unchanged(trainer.fingerprint, getattr(trainer.suite, "code_files", ()))
     torch.set_num_threads(trainer.cfg.threads)
     return fn(trainer, *args)
 

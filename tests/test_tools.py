@@ -295,6 +295,14 @@ def test_a_second_run_on_a_held_folder_is_refused_and_a_dead_holder_leaves_no_lo
     outputs.FolderLock(out).release()  # the killed holder's lock went with it
 
 
+def test_a_worker_refuses_a_job_once_the_code_on_disk_differs_from_the_runs():
+    trainer = training.Trainer(tt.Config(out="o", ckpt_dir="c"), tt.SPECS, fingerprint="0" * 16)
+    with pytest.raises(provenance.CodeChangedError, match="changed on disk after this run started"):
+        training._in_worker((len, trainer, ()))
+    assert training._in_worker((lambda t: "ran", training.Trainer(
+        tt.Config(out="o", ckpt_dir="c"), tt.SPECS, fingerprint=provenance.fingerprint()), ())) == "ran"
+
+
 def test_checkpoint_keys_hold_the_world_size_and_the_balance_statistics_mode():
     cfg = tt.Config(out="o", ckpt_dir="c")
     pcfg = PolicyConfig(obs_dim=1, act_dim=1)
