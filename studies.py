@@ -98,7 +98,7 @@ class StudyContext:
         return runs
 
 
-def study_dynamic(ctx: StudyContext) -> tuple[str, dict]:
+def study_dynamic(ctx: StudyContext) -> dict:
     cfg, runs = ctx.cfg, []
     for seed in cfg.seeds:
         policy = ctx.policy(DENSE, seed)
@@ -113,9 +113,12 @@ def study_dynamic(ctx: StudyContext) -> tuple[str, dict]:
             runs.append(run_record(f"{DENSE} dynamic r={r}", cfg.objective, hs, "dynamic", cfg.dynamic_n, r,
                                    seed, res))
     report.dynamic_figure(runs, ctx.path("fig_study_dynamic.png"))
-    md = (f"### Study `dynamic`: fixed prefixes against Algorithm 1 (n={cfg.dynamic_n}, m={cfg.dynamic_m}), "
-          f"seeds {cfg.seeds}\n\n{report.success_table(runs, ctx.tasks)}\n")
-    return md, {"runs": runs}
+    return {"runs": runs}
+
+
+def render_dynamic(rec: dict, cfg: dict, tasks: list[str]) -> str:
+    return (f"### Study `dynamic`: fixed prefixes against Algorithm 1 (n={cfg['dynamic_n']}, m={cfg['dynamic_m']}), "
+            f"seeds {cfg['seeds']}\n\n{report.success_table(rec['runs'], tasks)}\n")
 
 
 def _first_actions_l1(policy: NormalizedPolicy, demos, k: int = 5, seed: int = 0) -> float:
@@ -132,7 +135,7 @@ def _first_actions_l1(policy: NormalizedPolicy, demos, k: int = 5, seed: int = 0
     return float(np.mean(errors))
 
 
-def study_l1_error(ctx: StudyContext) -> tuple[str, dict]:
+def study_l1_error(ctx: StudyContext) -> dict:
     cfg = ctx.cfg
     n = min(50, cfg.demos_per_task)
     held_out = {t: experts.collect_demos(t, n, seed=200_000) for t in ctx.tasks}
@@ -144,19 +147,22 @@ def study_l1_error(ctx: StudyContext) -> tuple[str, dict]:
             per_seed = [{t: _first_actions_l1(ctx.policy(name, s), demos[s][t], seed=s) for t in ctx.tasks}
                         for s in cfg.seeds]
             rows.append({"name": name, "split": split, "l1_cm": {t: [p[t] for p in per_seed] for t in ctx.tasks}})
-    head = "| policy | demos | " + " | ".join(ctx.tasks) + " | average |\n" + "| --- " * (len(ctx.tasks) + 3) + "|\n"
+    return {"rows": rows, "demos_per_task": n}
+
+
+def render_l1_error(rec: dict, cfg: dict, tasks: list[str]) -> str:
+    head = "| policy | demos | " + " | ".join(tasks) + " | average |\n" + "| --- " * (len(tasks) + 3) + "|\n"
     lines = []
-    for row in rows:
-        vals = [row["l1_cm"][t] for t in ctx.tasks]
+    for row in rec["rows"]:
+        vals = [row["l1_cm"][t] for t in tasks]
         avg = np.mean(vals, axis=0)
         cells = [f"{np.mean(v):.2f} ± {np.std(v):.2f}" for v in vals] + [f"{np.mean(avg):.2f} ± {np.std(avg):.2f}"]
         lines.append(f"| {row['name']} | {row['split']} | " + " | ".join(cells) + " |")
-    md = (f"### Study `l1-error`: mean l1 error (cm) of the first 5 predicted actions, {n} demos per task, "
-          f"mean ± std over seeds {cfg.seeds}\n\n{head}" + "\n".join(lines) + "\n")
-    return md, {"rows": rows, "demos_per_task": n}
+    return (f"### Study `l1-error`: mean l1 error (cm) of the first 5 predicted actions, {rec['demos_per_task']} demos "
+            f"per task, mean ± std over seeds {cfg['seeds']}\n\n{head}" + "\n".join(lines) + "\n")
 
 
-def study_thresholds(ctx: StudyContext) -> tuple[str, dict]:
+def study_thresholds(ctx: StudyContext) -> dict:
     cfg = ctx.cfg
     task, r = ctx.tasks[-1], 1.1
     policy = ctx.policy(DENSE, cfg.seeds[0])
@@ -168,13 +174,16 @@ def study_thresholds(ctx: StudyContext) -> tuple[str, dict]:
         steps.append({"replan": i, "env_step": t, "k_exec": entry["k_exec"],
                       "threshold": float(r * d[:cfg.dynamic_n].mean()), "d_max": float(d.max())})
         t += entry["k_exec"]
-    lines = [f"| {s['replan']} | {s['env_step']} | {s['k_exec']} | {s['threshold']:.4f} |" for s in steps]
-    md = (f"### Study `thresholds`: one `{task}` rollout (episode seed {ctx.eval_seeds[0]}) of {DENSE}, "
-          f"dynamic inference r={r}, n={cfg.dynamic_n}, m={cfg.dynamic_m}; success: {bool(res.success[0])}\n\n"
-          "| replanning step | env step | executed actions | threshold |\n| --- | --- | --- | --- |\n"
-          + "\n".join(lines) + "\n")
     _rollout_figure(res.trace, task, ctx.path("fig_study_thresholds.png"))
-    return md, {"task": task, "r": r, "success": bool(res.success[0]), "steps": steps}
+    return {"task": task, "r": r, "success": bool(res.success[0]), "steps": steps, "episode": ctx.eval_seeds[0]}
+
+
+def render_thresholds(rec: dict, cfg: dict, tasks: list[str]) -> str:
+    lines = [f"| {s['replan']} | {s['env_step']} | {s['k_exec']} | {s['threshold']:.4f} |" for s in rec["steps"]]
+    return (f"### Study `thresholds`: one `{rec['task']}` rollout (episode seed {rec['episode']}) of {DENSE}, "
+            f"dynamic inference r={rec['r']}, n={cfg['dynamic_n']}, m={cfg['dynamic_m']}; success: {rec['success']}\n\n"
+            "| replanning step | env step | executed actions | threshold |\n| --- | --- | --- | --- |\n"
+            + "\n".join(lines) + "\n")
 
 
 def _rollout_figure(trace: list[dict], task: str, path) -> None:
@@ -197,7 +206,7 @@ def _rollout_figure(trace: list[dict], task: str, path) -> None:
     report.save_figure(fig, path)
 
 
-def study_ate(ctx: StudyContext, alpha: float = 0.1, k: int = 2) -> tuple[str, dict]:
+def study_ate(ctx: StudyContext, alpha: float = 0.1, k: int = 2) -> dict:
     cfg, runs = ctx.cfg, []
     for seed in cfg.seeds:
         for name, label in (("H=30", "baseline H=30"), (DENSE, DENSE)):
@@ -209,12 +218,15 @@ def study_ate(ctx: StudyContext, alpha: float = 0.1, k: int = 2) -> tuple[str, d
             runs.append(run_record(f"{label} + ATE", cfg.objective, hs, "ate", 1, None, seed, res))
     order = ["baseline H=30", "baseline H=30 + ATE", DENSE, f"{DENSE} + ATE"]
     runs.sort(key=lambda r: (order.index(r["name"]), r["seed"]))
-    md = (f"### Study `ate`: adaptive temporal ensemble (alpha={alpha}, K={k}) against MoH, seeds {cfg.seeds}\n\n"
-          f"{report.success_table(runs, ctx.tasks)}\n")
-    return md, {"runs": runs, "alpha": alpha, "k": k}
+    return {"runs": runs, "alpha": alpha, "k": k}
 
 
-def study_regression(ctx: StudyContext) -> tuple[str, dict]:
+def render_ate(rec: dict, cfg: dict, tasks: list[str]) -> str:
+    return (f"### Study `ate`: adaptive temporal ensemble (alpha={rec['alpha']}, K={rec['k']}) against MoH, seeds "
+            f"{cfg['seeds']}\n\n{report.success_table(rec['runs'], tasks)}\n")
+
+
+def study_regression(ctx: StudyContext) -> dict:
     cfg, runs = ctx.cfg, []
     for seed in cfg.seeds:
         for name in ("H=10", "H=30", DENSE):
@@ -222,9 +234,12 @@ def study_regression(ctx: StudyContext) -> tuple[str, dict]:
             res = {t: evaluate(policy, t, ctx.eval_seeds, n_exec=cfg.n_exec, noise_seed=seed) for t in ctx.tasks}
             runs.append(run_record(f"pi_reg {name}", "regression", list(policy.horizons), "fixed", cfg.n_exec,
                                    None, seed, res))
-    md = (f"### Study `regression`: one-step L1 regression policies (pi_reg), fixed execution of {cfg.n_exec}, "
-          f"seeds {cfg.seeds}\n\n{report.success_table(runs, ctx.tasks)}\n")
-    return md, {"runs": runs}
+    return {"runs": runs}
+
+
+def render_regression(rec: dict, cfg: dict, tasks: list[str]) -> str:
+    return (f"### Study `regression`: one-step L1 regression policies (pi_reg), fixed execution of {cfg['n_exec']}, "
+            f"seeds {cfg['seeds']}\n\n{report.success_table(rec['runs'], tasks)}\n")
 
 
 ABLATIONS = [("baseline H=30", "H=30"), ("+MoH, 10 identical horizons (all 30)", "MoH 10x{30}"),
@@ -232,36 +247,42 @@ ABLATIONS = [("baseline H=30", "H=30"), ("+MoH, 10 identical horizons (all 30)",
              ("+MoH without L_bal", NO_BAL), ("+MoH (full)", DENSE)]
 
 
-def study_ablations(ctx: StudyContext) -> tuple[str, dict]:
-    runs = ctx.success_runs(ABLATIONS)
-    md = (f"### Study `ablations`: mixture and balance variants at H_max = 30, stride 3, fixed execution of "
-          f"{ctx.cfg.n_exec}, seeds {ctx.cfg.seeds}\n\n{report.success_table(runs, ctx.tasks)}\n")
-    return md, {"runs": runs}
+def study_ablations(ctx: StudyContext) -> dict:
+    return {"runs": ctx.success_runs(ABLATIONS)}
+
+
+def render_ablations(rec: dict, cfg: dict, tasks: list[str]) -> str:
+    return (f"### Study `ablations`: mixture and balance variants at H_max = 30, stride 3, fixed execution of "
+            f"{cfg['n_exec']}, seeds {cfg['seeds']}\n\n{report.success_table(rec['runs'], tasks)}\n")
 
 
 DENSITY = [("H=30 (single)", "H=30"), ("d=10 {10,20,30}", "MoH{10,20,30}"), ("d=5 {5,...,30}", "MoH{5..30}"),
            ("d=3 {3,...,30}", DENSE), ("d=2 {2,...,30}", "MoH{2..30}"), ("d=1 {1,...,30}", "MoH{1..30}")]
 
 
-def study_density(ctx: StudyContext) -> tuple[str, dict]:
-    runs = ctx.success_runs(DENSITY)
-    md = (f"### Study `density`: H_max = 30 with horizon stride d, fixed execution of {ctx.cfg.n_exec}, "
-          f"seeds {ctx.cfg.seeds}\n\n{report.success_table(runs, ctx.tasks)}\n")
-    return md, {"runs": runs}
+def study_density(ctx: StudyContext) -> dict:
+    return {"runs": ctx.success_runs(DENSITY)}
+
+
+def render_density(rec: dict, cfg: dict, tasks: list[str]) -> str:
+    return (f"### Study `density`: H_max = 30 with horizon stride d, fixed execution of {cfg['n_exec']}, "
+            f"seeds {cfg['seeds']}\n\n{report.success_table(rec['runs'], tasks)}\n")
 
 
 MAX_HORIZON = [("H=10", "H=10"), ("MoH{1,...,10}", "MoH{1..10}"), ("H=30", "H=30"), ("MoH{3,...,30}", DENSE),
                ("H=50", "H=50"), ("MoH{5,...,50}", "MoH{5..50}")]
 
 
-def study_max_horizon(ctx: StudyContext) -> tuple[str, dict]:
-    runs = ctx.success_runs(MAX_HORIZON)
-    md = (f"### Study `max-horizon`: 10 horizon groups with H_max = 10, 30, 50 against single horizons, "
-          f"fixed execution of {ctx.cfg.n_exec}, seeds {ctx.cfg.seeds}\n\n{report.success_table(runs, ctx.tasks)}\n")
-    return md, {"runs": runs}
+def study_max_horizon(ctx: StudyContext) -> dict:
+    return {"runs": ctx.success_runs(MAX_HORIZON)}
 
 
-def study_gate_weights(ctx: StudyContext, steps: int = 3) -> tuple[str, dict]:
+def render_max_horizon(rec: dict, cfg: dict, tasks: list[str]) -> str:
+    return (f"### Study `max-horizon`: 10 horizon groups with H_max = 10, 30, 50 against single horizons, fixed "
+            f"execution of {cfg['n_exec']}, seeds {cfg['seeds']}\n\n{report.success_table(rec['runs'], tasks)}\n")
+
+
+def study_gate_weights(ctx: StudyContext, steps: int = 3) -> dict:
     """Mean gate weight (%) per horizon over the first `steps` chunk steps of every prediction
     made in the fixed-execution rollouts (the executed ones), per task, with and without L_bal."""
     rows = []
@@ -271,18 +292,22 @@ def study_gate_weights(ctx: StudyContext, steps: int = 3) -> tuple[str, dict]:
             rows.append({"variant": label, "task": task, "weights_pct": np.mean(per_seed, axis=0).tolist(),
                          "std_pct": np.std(per_seed, axis=0).tolist()})
     hs = list(ctx.policy(DENSE, ctx.cfg.seeds[0]).horizons)
-    head = ("| variant | task | " + " | ".join(f"h={h}" for h in hs) + " | max std |\n"
-            + "| --- " * (len(hs) + 3) + "|\n")
-    lines = [f"| {r['variant']} | {r['task']} | " + " | ".join(f"{w:.2f}" for w in r["weights_pct"])
-             + f" | {max(r['std_pct']):.2f} |" for r in rows]
     task = ctx.tasks[-1]
     report.gate_figure({f"{task}, {label}": ctx.fixed(name, ctx.cfg.seeds[0])[task].alpha_mean
                         for label, name in (("with L_bal", DENSE), ("without L_bal", NO_BAL))},
                        hs, ctx.path("fig_study_gate_weights.png"))
-    md = (f"### Study `gate-weights`: mean gate weight (%) per horizon over the first {steps} steps of each "
-          f"chunk, fixed execution of {ctx.cfg.n_exec}, mean over seeds {ctx.cfg.seeds} (max std: the "
-          f"largest std over seeds in the row)\n\n{head}" + "\n".join(lines) + "\n")
-    return md, {"rows": rows, "horizons": hs, "steps": steps}
+    return {"rows": rows, "horizons": hs, "steps": steps}
+
+
+def render_gate_weights(rec: dict, cfg: dict, tasks: list[str]) -> str:
+    hs = rec["horizons"]
+    head = ("| variant | task | " + " | ".join(f"h={h}" for h in hs) + " | max std |\n"
+            + "| --- " * (len(hs) + 3) + "|\n")
+    lines = [f"| {r['variant']} | {r['task']} | " + " | ".join(f"{w:.2f}" for w in r["weights_pct"])
+             + f" | {max(r['std_pct']):.2f} |" for r in rec["rows"]]
+    return (f"### Study `gate-weights`: mean gate weight (%) per horizon over the first {rec['steps']} steps of each "
+            f"chunk, fixed execution of {cfg['n_exec']}, mean over seeds {cfg['seeds']} (max std: the "
+            f"largest std over seeds in the row)\n\n{head}" + "\n".join(lines) + "\n")
 
 
 def pairs(study: str, runs: list[dict]) -> list[tuple[str, str]]:
@@ -306,6 +331,24 @@ def pairs(study: str, runs: list[dict]) -> list[tuple[str, str]]:
 STUDIES = {"dynamic": study_dynamic, "l1-error": study_l1_error, "thresholds": study_thresholds,
            "ate": study_ate, "regression": study_regression, "ablations": study_ablations,
            "density": study_density, "max-horizon": study_max_horizon, "gate-weights": study_gate_weights}
+
+RENDER = {"dynamic": render_dynamic, "l1-error": render_l1_error, "thresholds": render_thresholds,
+          "ate": render_ate, "regression": render_regression, "ablations": render_ablations,
+          "density": render_density, "max-horizon": render_max_horizon, "gate-weights": render_gate_weights}
+
+
+def markdown(result: dict) -> str:
+    """results.md of a --study run, made from its results.json (so a committed result remakes its page)."""
+    cfg, tasks, sections = result["config"], result["tasks"], []
+    for name, rec in result["studies"].items():
+        md = RENDER[name](rec, cfg, tasks)
+        if "comparisons" in rec:
+            md += (f"\nPaired differences of success (points, a − b, 95% interval over the {len(cfg['seeds'])} "
+                   f"training seed(s) and the episodes; see paired.py):\n\n"
+                   f"{report.comparison_table(rec['comparisons'], tasks)}\n")
+        sections.append(md)
+    return "\n".join(sections) + f"\nwall time: {result['wall_seconds']:.0f} s\n"
+
 
 # The trained policies each study needs, as (policy name, objective or None for --objective),
 # so that every missing one can be trained up front, `--jobs` at a time.
@@ -332,25 +375,20 @@ def run(cfg, tasks: list[str], eval_seeds: list[int], trainer: training.Trainer,
 
     with report.ResultSet(cfg.out) as files:  # every file of the set replaced together at the end
         ctx = StudyContext(cfg, tasks, eval_seeds, policy, lambda seed: trainer.data(seed).demos, files.path)
-        sections, records = [], {}
+        records = {}
         for name in cfg.study:
             t0 = time.perf_counter()
-            md, records[name] = STUDIES[name](ctx)
+            records[name] = STUDIES[name](ctx)
             if pairs(name, records[name].get("runs", [])):
-                comps = [c for a, b in pairs(name, records[name]["runs"])
-                         for c in paired.compare(records[name]["runs"], a, b, tasks)]
-                records[name]["comparisons"] = comps
-                md += (f"\nPaired differences of success (points, a − b, 95% interval over the {len(cfg.seeds)} "
-                       f"training seed(s) and the episodes; see paired.py):\n\n"
-                       f"{report.comparison_table(comps, tasks)}\n")
-            sections.append(md)
+                records[name]["comparisons"] = [c for a, b in pairs(name, records[name]["runs"])
+                                                for c in paired.compare(records[name]["runs"], a, b, tasks)]
             trainer.log("study", name=name, elapsed_s=time.perf_counter() - t0)
-        wall = time.perf_counter() - t_start
-        md = "\n".join(sections) + f"\nwall time: {wall:.0f} s\n"
+        result = {"config": dataclasses.asdict(cfg), **record, "tasks": tasks,
+                  "wall_seconds": time.perf_counter() - t_start, "studies": records}
+        md = markdown(result)
         print("\n" + md, flush=True)
         report.write_text(files.path("results.md"), md)
-        result = {"config": dataclasses.asdict(cfg), **record, "tasks": tasks,
-                  "wall_seconds": wall, "studies": records}
         report.write_json(files.path("results.json"), result)
+    wall = result["wall_seconds"]
     trainer.log("done", out=cfg.out, wall_s=wall)
     return result
