@@ -44,6 +44,8 @@ STUDY_CLAIMS = [
     ("C6", "ATE hurts the longest task", "ate", "Long: 95.4 → 90.6"),
     ("C7", "the executed actions' error grows with the horizon", "l1-error", "Table l1_error"),
     ("C8", "MoH helps π_reg too", "regression", "95.2 → 96.4"),
+    ("C9", "(ours) at every scale point MoH{10,20,30} is at least level with that point's best single horizon",
+     "scale", "not in the paper: its policies are one scale"),
 ]
 # C5's order, read pair by pair (the rows of studies.ABLATIONS), then identical ≈ baseline.
 C5_ORDER = ["+MoH (full)", "+MoH without L_bal", "+MoH, average fusion", "+loss reweighting, no MoH",
@@ -178,7 +180,26 @@ def study_claims(studies: dict) -> dict[str, dict]:
         verdicts = [paired.verdict(c["ci95"], +1) for c in parts]
         rows["C8"] = {"ours": "; ".join(f"{c['a']} − {c['b']}: {_pts(c)} ({v})" for c, v in zip(parts, verdicts)),
                       "verdict": _combined(verdicts)}
+    if "scale" in studies:
+        runs = studies["scale"]["runs"]
+        tasks = list(runs[0]["outcomes"])
+        parts = []
+        for point in studies["scale"]["points"]:
+            if not any(r["point"] == point for r in runs):
+                continue
+            best = next(r["name"] for r in runs if r["name"] == f"{best_single_at(runs, point)} at {point}")
+            (c,) = paired.compare(runs, f"MoH{{10,20,30}} at {point}", best, tasks, only=["average"])
+            parts.append((point, c, paired.verdict(c["ci95"], +1, "non-inferior")))
+        rows["C9"] = {"ours": "; ".join(f"{point}: − {c['b'].split(' at ')[0]} {_pts(c)} ({v})" for point, c, v in parts),
+                      "verdict": _combined([v for _, _, v in parts])}
     return rows
+
+
+def best_single_at(runs: list[dict], point: str) -> str:
+    """The single horizon with the highest mean average success at a scale point (picked after the
+    fact, so the winner's curse favours it against MoH)."""
+    singles = sorted({r["name"].split(" at ")[0] for r in runs if r["point"] == point and len(r["horizons"]) == 1})
+    return max(singles, key=lambda h: np.mean([r["avg_success"] for r in runs if r["name"] == f"{h} at {point}"]))
 
 
 def claims_markdown(result: dict, studies_result: dict | None = None) -> str:

@@ -21,15 +21,19 @@ def field_docs(cls) -> dict[str, str]:
     return docs
 
 
-def parser_for(cls, description: str) -> argparse.ArgumentParser:
+def parser_for(cls, description: str, more: dict[str, str] | None = None) -> argparse.ArgumentParser:
     """--field-name for every field of `cls` (bool: a switch; list[...]: one or more values);
-    flags that are not given are absent from the parsed namespace, so defaults stay the class's."""
+    flags that are not given are absent from the parsed namespace, so defaults stay the class's.
+    `more` adds a sentence to a field's help (e.g. the names it takes)."""
     parser = argparse.ArgumentParser(description=description, argument_default=argparse.SUPPRESS)
-    docs = field_docs(cls)
+    docs, more = field_docs(cls), more or {}
     for f in dataclasses.fields(cls):
         flag = "--" + f.name.replace("_", "-")
         value = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
-        help_text = f"{docs.get(f.name, '')} (default: {value})"
+        doc = " ".join(docs.get(f.name, "").split())
+        help_text = doc + (f" ({more[f.name]})" if f.name in more else "")
+        if "(default" not in doc and value not in ("", False, []):
+            help_text += f" (default: {value})"
         if f.type == "bool":
             parser.add_argument(flag, action="store_true", help=help_text)
         elif f.type.startswith("list"):

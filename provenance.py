@@ -27,7 +27,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent
 
 # The modules whose code determines a run's numbers (a suite may add its own, `code_files`).
-CODE_FILES = ("moh.py", "flow.py", "consensus.py", "policy.py", "data.py", "training.py", "rollout.py",
+CODE_FILES = ("moh.py", "flow.py", "consensus.py", "policy.py", "data.py", "training.py", "rollout.py", "config.py",
               "distributed.py", "toy_env.py", "experts.py", "train_toy.py", "studies.py")
 
 GROUPS = {

@@ -38,13 +38,14 @@ import time
 import numpy as np
 import torch
 
+import claims
 import experts
 import paired
 import report
 import toy_env
 import training
 from moh import horizons_from_stride
-from rollout import NormalizedPolicy, evaluate, run_record
+from rollout import NormalizedPolicy, Rollouts, evaluate, run_record
 
 DENSE = "MoH{3..30}"
 SINGLES = ("H=10", "H=20", "H=30")
@@ -64,6 +65,33 @@ STUDY_POLICIES: dict[str, dict] = {
     "H=50": {"horizons": (50,)},  # max-horizon
     "MoH{5..50}": {"horizons": horizons_from_stride(50, 5)},  # max-horizon
 }
+
+# The scale study's points: (label, run-level overrides of the policy), the default run's own first
+# among the widths; then the under-trained contrast and the widest width at twice the steps.
+SCALE_POINTS = [("W=16", {"width": 16}), ("W=32", {}), ("W=64", {"width": 64}), ("W=128", {"width": 128}),
+                ("W=32, 1/3 steps", {"steps_factor": 1 / 3}), ("W=128, 2x steps", {"width": 128, "steps_factor": 2})]
+SCALE_SINGLES, SCALE_MOH, SCALE_MEAN = ("H=10", "H=20", "H=30"), "MoH{10,20,30}", "MoH{10,20,30} mean fusion"
+SCALE_MEAN_AT = ("W=64", "W=128")  # where average fusion runs beside the gate
+TWICE_SEEDS = 3  # the twice-the-steps point trains the run's first three seeds only
+
+
+def seeds_of(name: str, seeds: list[int]) -> list[int]:
+    """The training seeds a study trains policy `name` on: all, but the first three at twice the steps."""
+    return seeds[:TWICE_SEEDS] if STUDY_POLICIES.get(name, {}).get("steps_factor", 1) > 1 else seeds
+
+
+def scale_policies(point: str, overrides: dict) -> dict[str, str]:
+    """base policy name -> the name it trains under at this scale point (the default run's at W=32)."""
+    bases = [*SCALE_SINGLES, SCALE_MOH] + ([SCALE_MEAN] if point in SCALE_MEAN_AT else [])
+    return {b: b if not overrides else f"{b} @{point}" for b in bases}
+
+
+for _point, _over in SCALE_POINTS:
+    for _base, _name in scale_policies(_point, _over).items():
+        if _name != _base:
+            _hs = (10, 20, 30) if "MoH" in _base else (int(_base[2:]),)
+            STUDY_POLICIES[_name] = {"horizons": _hs, **_over, **({"fusion": "mean"} if _base == SCALE_MEAN else {})}
+STUDY_POLICIES[SCALE_MEAN] = {"horizons": (10, 20, 30), "fusion": "mean"}
 
 
 @dataclass
@@ -310,6 +338,95 @@ def render_gate_weights(rec: dict, cfg: dict, tasks: list[str]) -> str:
             f"largest std over seeds in the row)\n\n{head}" + "\n".join(lines) + "\n")
 
 
+def study_scale(ctx: StudyContext) -> dict:
+    """Single horizons 10, 20, 30 and MoH {10, 20, 30} at each scale point (Fig. 1 of the paper,
+    once per width and training length), average fusion beside the gate at W = 64 and 128, and
+    the gate's mean weight per horizon (first 3 steps of the executed chunks) at every point."""
+    cfg, runs, gate = ctx.cfg, [], []
+    for point, overrides in SCALE_POINTS:
+        seeds = seeds_of(scale_policies(point, overrides)[SCALE_MOH], cfg.seeds)
+        for base, name in scale_policies(point, overrides).items():
+            for seed in seeds:
+                hs = list(ctx.policy(name, seed).horizons)
+                runs.append({**run_record(f"{base} at {point}", cfg.objective, hs, "fixed", cfg.n_exec, None, seed,
+                                          ctx.fixed(name, seed)), "point": point})
+        per_seed = [100 * np.mean([ctx.fixed(scale_policies(point, overrides)[SCALE_MOH], s)[t].alpha_mean[:, :3]
+                                   .mean(axis=1) for t in ctx.tasks], axis=0) for s in seeds]
+        gate.append({"point": point, "weights_pct": np.mean(per_seed, axis=0).tolist(),
+                     "half95_pct": (paired.t_quantile(0.975, len(seeds) - 1) * np.std(per_seed, axis=0, ddof=1)
+                                    / np.sqrt(len(seeds))).tolist() if len(seeds) > 1 else None})
+    scale_figure(runs, ctx.tasks, ctx.path("fig_study_scale.png"))
+    return {"runs": runs, "gate": gate, "points": [p for p, _ in SCALE_POINTS]}
+
+
+def scale_pairs(runs: list[dict]) -> list[tuple[str, str]]:
+    out = []
+    for point in dict.fromkeys(r["point"] for r in runs):
+        names = {r["name"] for r in runs if r["point"] == point}
+        best = claims.best_single_at(runs, point)
+        worst = min(SCALE_SINGLES, key=lambda h: np.mean([r["avg_success"] for r in runs
+                                                          if r["name"] == f"{h} at {point}"]))
+        out += [(f"{SCALE_MOH} at {point}", f"{best} at {point}"), (f"{best} at {point}", f"{worst} at {point}")]
+        if f"{SCALE_MEAN} at {point}" in names:
+            out.append((f"{SCALE_MOH} at {point}", f"{SCALE_MEAN} at {point}"))
+    twice, names = "W=128, 2x steps", {r["name"] for r in runs}
+    # does the widest point's plateau hold? (paired on the twice point's seeds)
+    out += [(f"{h} at {twice}", f"{h} at W=128") for h in (*SCALE_SINGLES, SCALE_MOH)
+            if {f"{h} at {twice}", f"{h} at W=128"} <= names]
+    return out
+
+
+def scale_figure(runs: list[dict], tasks: list[str], path) -> None:
+    """One column per scale point: success against the single horizon with 95% intervals over the
+    seeds, MoH {10, 20, 30} as a line with its band; rows: reach, push-park and the average."""
+    plt = report.pyplot()
+    points = list(dict.fromkeys(r["point"] for r in runs))
+    rows = [t for t in ("reach", "push-park") if t in tasks] + ["average"]
+    fig, axes = plt.subplots(len(rows), len(points), figsize=(2.4 * len(points), 2.2 * len(rows)), sharey=True,
+                             squeeze=False)
+
+    def stats(name, task):
+        v = np.array([100 * (r["avg_success"] if task == "average" else r["success"][task]) for r in runs
+                      if r["name"] == name])
+        half = paired.t_quantile(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0
+        return v.mean(), half, len(v)
+
+    for i, task in enumerate(rows):
+        for j, point in enumerate(points):
+            ax = axes[i, j]
+            hs = [int(h[2:]) for h in SCALE_SINGLES]
+            m, h, n = zip(*(stats(f"{s} at {point}", task) for s in SCALE_SINGLES))
+            ax.errorbar(hs, m, yerr=h, marker="o", color="black", capsize=3, label="single horizon")
+            mm, mh, _ = stats(f"{SCALE_MOH} at {point}", task)
+            ax.axhline(mm, color="C0", label=SCALE_MOH)
+            ax.axhspan(mm - mh, mm + mh, color="C0", alpha=0.15)
+            ax.set_ylim(0, 100)
+            ax.set_xticks(hs)
+            if i == 0:
+                ax.set_title(f"{point} ({n[0]} seeds)", fontsize=8)
+            if j == 0:
+                ax.set_ylabel(f"{task}: success %", fontsize=8)
+            if i == len(rows) - 1:
+                ax.set_xlabel("horizon H", fontsize=8)
+    axes[0, -1].legend(fontsize=6, loc="lower right")
+    fig.suptitle(f"scale study: {runs[0]['episodes_per_task']} episodes per task; bars and bands: 95 % over seeds",
+                 fontsize=8)
+    report.save_figure(fig, path)
+
+
+def render_scale(rec: dict, cfg: dict, tasks: list[str]) -> str:
+    gate = ["| scale point | " + " | ".join(f"h={h} (%)" for h in (10, 20, 30)) + " |", "| --- " * 4 + "|"]
+    for g in rec["gate"]:
+        cells = [f"{w:.1f}" + ("" if g["half95_pct"] is None else f" ± {h:.1f}")
+                 for w, h in zip(g["weights_pct"], g["half95_pct"] or g["weights_pct"])]
+        gate.append(f"| {g['point']} | " + " | ".join(cells) + " |")
+    return (f"### Study `scale`: H = 10, 20, 30 and MoH {{10, 20, 30}} at each width and training length, fixed "
+            f"execution of {cfg['n_exec']}, seeds {cfg['seeds']} (the twice-the-steps point: the first "
+            f"{TWICE_SEEDS})\n\n{report.success_table(rec['runs'], tasks)}\n\nThe gate of MoH {{10, 20, 30}} at each "
+            "point: mean weight per horizon over the first 3 steps of its executed chunks, all tasks, ± the 95% "
+            "interval over seeds (uniform: 33.3 at steps 1-10)\n\n" + "\n".join(gate) + "\n")
+
+
 def pairs(study: str, runs: list[dict]) -> list[tuple[str, str]]:
     """The (a, b) policies whose paired difference a - b a study reports (paired.py)."""
     names = list(dict.fromkeys(r["name"] for r in runs))
@@ -323,6 +440,8 @@ def pairs(study: str, runs: list[dict]) -> list[tuple[str, str]]:
         return [(n, ABLATIONS[-1][0]) for n, _ in ABLATIONS[:-1]]
     if study == "density":
         return [(n, DENSITY[0][0]) for n, _ in DENSITY[1:]] + [(n, DENSITY[3][0]) for n, _ in DENSITY[1:] if n != DENSITY[3][0]]
+    if study == "scale":
+        return scale_pairs(runs)
     if study == "max-horizon":
         return [(MAX_HORIZON[i + 1][0], MAX_HORIZON[i][0]) for i in range(0, len(MAX_HORIZON), 2)]
     return []
@@ -330,11 +449,13 @@ def pairs(study: str, runs: list[dict]) -> list[tuple[str, str]]:
 
 STUDIES = {"dynamic": study_dynamic, "l1-error": study_l1_error, "thresholds": study_thresholds,
            "ate": study_ate, "regression": study_regression, "ablations": study_ablations,
-           "density": study_density, "max-horizon": study_max_horizon, "gate-weights": study_gate_weights}
+           "density": study_density, "max-horizon": study_max_horizon, "gate-weights": study_gate_weights,
+           "scale": study_scale}
 
 RENDER = {"dynamic": render_dynamic, "l1-error": render_l1_error, "thresholds": render_thresholds,
           "ate": render_ate, "regression": render_regression, "ablations": render_ablations,
-          "density": render_density, "max-horizon": render_max_horizon, "gate-weights": render_gate_weights}
+          "density": render_density, "max-horizon": render_max_horizon, "gate-weights": render_gate_weights,
+          "scale": render_scale}
 
 
 def markdown(result: dict) -> str:
@@ -359,14 +480,37 @@ NEEDS = {"dynamic": [(DENSE, None)], "l1-error": [(n, None) for n in SINGLES], "
          "max-horizon": [(n, None) for _, n in MAX_HORIZON], "gate-weights": [(DENSE, None), (NO_BAL, None)]}
 
 
+def needs(study: str) -> list[tuple[str, str | None]]:
+    """NEEDS[study]; the scale study's from SCALE_POINTS as they are now (a test may shorten them)."""
+    if study == "scale":
+        return [(n, None) for p, o in SCALE_POINTS for n in scale_policies(p, o).values()]
+    return NEEDS[study]
+
+
+SHARE_FIXED = ("dynamic", "ate", "ablations", "density", "max-horizon", "gate-weights", "scale")  # use ctx.fixed
+
+
+def _fixed_rollouts(trainer: training.Trainer, name: str, seed: int, task: str, eval_seeds: tuple) -> Rollouts:
+    """What StudyContext.fixed evaluates, in a worker: one task of a trained policy, fixed execution."""
+    return evaluate(trainer.normalized(name, seed), task, list(eval_seeds), n_exec=trainer.cfg.n_exec, noise_seed=seed)
+
+
 def run(cfg, tasks: list[str], eval_seeds: list[int], trainer: training.Trainer, t_start: float,
         record: dict) -> dict:
     """`--study`: each study of cfg.study on the policies `trainer` loads or trains; writes
     results.md and results.json (under the key "studies") to cfg.out. Every needed policy that
     has no checkpoint yet is trained first, `--jobs` at a time (`training.Trainer.pretrain`)."""
     cache: dict = {}
-    trainer.pretrain(list(dict.fromkeys((name, seed, objective) for study in cfg.study
-                                        for name, objective in NEEDS[study] for seed in cfg.seeds)))
+    jobs = list(dict.fromkeys((name, seed, objective) for study in cfg.study
+                              for name, objective in needs(study) for seed in seeds_of(name, cfg.seeds)))
+    # the fixed-execution rollouts the studies share, evaluated in the workers as soon as each policy is trained
+    after = {(name, seed): [(_fixed_rollouts, (name, seed, t, tuple(eval_seeds))) for t in tasks]
+             for name, seed, objective in jobs if objective is None and any(
+                 name in dict(needs(s)) for s in cfg.study if s in SHARE_FIXED)}
+    _, done, _ = trainer.pipeline(jobs, after)
+    fixed = {}
+    for (name, seed, task, _), rollouts in done.items():
+        fixed.setdefault((name, seed), {})[task] = rollouts
 
     def policy(name: str, seed: int, objective: str | None = None) -> NormalizedPolicy:
         if (name, seed, objective) not in cache:
@@ -374,7 +518,8 @@ def run(cfg, tasks: list[str], eval_seeds: list[int], trainer: training.Trainer,
         return cache[name, seed, objective]
 
     with report.ResultSet(cfg.out) as files:  # every file of the set replaced together at the end
-        ctx = StudyContext(cfg, tasks, eval_seeds, policy, lambda seed: trainer.data(seed).demos, files.path)
+        ctx = StudyContext(cfg, tasks, eval_seeds, policy, lambda seed: trainer.data(seed).demos, files.path,
+                           {key: {t: rollouts[t] for t in tasks} for key, rollouts in fixed.items()})
         records = {}
         for name in cfg.study:
             t0 = time.perf_counter()

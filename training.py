@@ -155,9 +155,17 @@ class Dataset:
 _DATASETS: dict[tuple, Dataset] = {}  # built once per process and setting (workers keep theirs across jobs)
 
 
-def for_objective(cfg, objective: str | None):
-    """cfg with another objective (None keeps --objective), e.g. for the regression study."""
-    return dataclasses.replace(cfg, objective=objective or cfg.objective)
+def for_objective(cfg, objective: str | None, spec: dict | None = None):
+    """cfg with another objective (None keeps --objective), e.g. for the regression study, and with
+    a policy spec's run-level overrides: "width" (W) and "steps_factor" (train_steps times it, for
+    the scale study's under-trained and twice-trained points)."""
+    spec = spec or {}
+    steps = max(1, round(cfg.train_steps * spec["steps_factor"])) if "steps_factor" in spec else cfg.train_steps
+    return dataclasses.replace(cfg, objective=objective or cfg.objective, width=spec.get("width", cfg.width),
+                               train_steps=steps)
+
+
+RUN_OVERRIDES = ("width", "steps_factor")  # keys of a policy spec that change the run's settings, not PolicyConfig's
 
 
 def checkpoint_path(name: str, cfg, seed: int) -> Path:
@@ -199,10 +207,11 @@ class Trainer:
     def get(self, name: str, seed: int, objective: str | None = None) -> tuple[MoHPolicy, bool]:
         """Policy `name` trained with `seed` (and `objective`, None for --objective): loaded from
         its checkpoint when one matches, else trained and saved. Returns (policy, was_cached)."""
-        cfg = for_objective(self.cfg, objective)
+        spec = self.spec(name)
+        cfg = for_objective(self.cfg, objective, spec)
         pcfg = PolicyConfig(obs_dim=self.suite.obs_dim, act_dim=self.suite.act_dim, objective=cfg.objective,
                             width=cfg.width, depth=cfg.depth, heads=cfg.heads, context_tokens=cfg.context_tokens,
-                            **self.spec(name))
+                            **{k: v for k, v in spec.items() if k not in RUN_OVERRIDES})
         key = {**train_key(pcfg, cfg, seed, self.world.size), **self.suite.key()}
         path = checkpoint_path(name, cfg, seed)
         data = self.data(seed)
@@ -276,7 +285,15 @@ class Trainer:
         """The jobs that have no checkpoint yet, longest first (token count ~ training cost)."""
         todo = [(name, seed, objective) for name, seed, objective in jobs
                 if not checkpoint_path(name, for_objective(self.cfg, objective), seed).exists()]
-        return sorted(todo, key=lambda j: -sum(self.spec(j[0])["horizons"]))
+        return sorted(todo, key=lambda j: -self.cost(j[0]))
+
+    def cost(self, name: str) -> float:
+        """About how long policy `name` trains, relative to others: its action tokens per sample
+        (sum of its horizons), its steps, and its width (the step time grows about linearly with
+        it at these sizes)."""
+        spec = self.spec(name)
+        cfg = for_objective(self.cfg, None, spec)
+        return sum(spec["horizons"]) * cfg.train_steps * cfg.width
 
     def pretrain(self, jobs: list[tuple[str, int, str | None]]) -> dict[tuple[str, int], float]:
         """`pipeline` without follow-ups: train what has no checkpoint yet (`get` then loads it);

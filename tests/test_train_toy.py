@@ -182,8 +182,8 @@ def test_every_study_policy_has_a_distinct_checkpoint_name():
     names = [n for n, _ in tt.POLICIES] + list(tt.studies.STUDY_POLICIES)
     cfg = tt.Config(out="o", ckpt_dir="c")
     assert len({training.checkpoint_path(n, cfg, 0) for n in names}) == len(names)
-    for study, needs in tt.studies.NEEDS.items():
-        assert study in tt.studies.STUDIES and all(tt.SPECS[n]["horizons"] for n, _ in needs)
+    for study in tt.studies.STUDIES:
+        assert all(tt.SPECS[n]["horizons"] for n, _ in tt.studies.needs(study)), study
 
 
 @pytest.mark.parametrize("args, message", [(["--train-steps", "-1"], "--train-steps"),
@@ -209,8 +209,8 @@ def test_quick_overrides_defaults_but_not_explicit_flags():
 def test_every_study_runs_in_quick_mode_and_writes_its_table(tmp_path):
     res = tt.main(["--quick", "--study", "all", "--episodes-per-task", "2", "--out", str(tmp_path)])
     md = (tmp_path / "results.md").read_text()
-    assert set(res["studies"]) == set(tt.studies.STUDIES)
-    for name in tt.studies.STUDIES:
+    assert set(res["studies"]) == set(tt.studies.STUDIES) - {"scale"}  # "all": the paper's nine
+    for name in res["studies"]:
         assert f"### Study `{name}`" in md, name
     dynamic = res["studies"]["dynamic"]["runs"]
     assert {r["n_exec"] for r in dynamic if r["execution"] == "fixed"} == {5, 10, 15}
@@ -236,6 +236,26 @@ def test_every_study_runs_in_quick_mode_and_writes_its_table(tmp_path):
     decided = tt.claims.study_claims(res["studies"])  # C5-C8 read off the studies' own results
     assert set(decided) == {"C5", "C6", "C7", "C8"}
     assert all(row["verdict"] in ("held", "not held", "undecided") for row in decided.values())
+
+
+def test_the_scale_study_runs_in_quick_mode_and_decides_c9(tmp_path, monkeypatch):
+    monkeypatch.setattr(tt.studies, "SCALE_POINTS", [("W=16", {"width": 16}), ("W=32", {}), ("W=128", {"width": 128}),
+                                                     ("W=128, 2x steps", {"width": 128, "steps_factor": 2})])
+    res = tt.main(["--quick", "--study", "scale", "--seeds", "0", "1", "--episodes-per-task", "2", "--out", str(tmp_path)])
+    rec = res["studies"]["scale"]
+    points = {r["point"] for r in rec["runs"]}
+    assert points == {"W=16", "W=32", "W=128", "W=128, 2x steps"} and (tmp_path / "fig_study_scale.png").exists()
+    assert {r["name"] for r in rec["runs"] if r["point"] == "W=128"} == {
+        "H=10 at W=128", "H=20 at W=128", "H=30 at W=128", "MoH{10,20,30} at W=128",
+        "MoH{10,20,30} mean fusion at W=128"}
+    assert [g["point"] for g in rec["gate"]] == rec["points"]
+    assert all(sum(g["weights_pct"]) == pytest.approx(100, abs=0.1) for g in rec["gate"])
+    pairs = {(c["a"], c["b"]) for c in rec["comparisons"]}
+    assert {("H=10 at W=128, 2x steps", "H=10 at W=128"), ("MoH{10,20,30} at W=128", "MoH{10,20,30} mean fusion at W=128")} <= pairs
+    ckpts = {p.name for p in (tmp_path / "checkpoints").glob("*.pt")}
+    assert len(ckpts) == 2 * (4 + 4 + 5 + 4) and tt.SPECS["H=10 @W=128, 2x steps"] == {"horizons": (10,), "width": 128, "steps_factor": 2}
+    c9 = tt.claims.study_claims(res["studies"])["C9"]
+    assert c9["verdict"] in tt.claims.paired.VERDICTS and c9["ours"].count("(") == 4
 
 
 def test_an_unknown_study_is_a_one_line_error():
