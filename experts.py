@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from toy_env import (ACT_DIM, AGENT_R, AGENT_XY, BLOCK_HALF, FORK_SPEED, GOAL_TOL, KD, KP, OBS_DIM, OBSTACLE_R,
-                     SIZE, TASKS, Episode, ToyEnv, make)
+from toy_env import (ACT_DIM, AGENT_R, AGENT_XY, BLOCK_HALF, CUE_SHIFT, FORK_SPEED, GOAL_TOL, KD, KP, OBS_DIM,
+                     OBSTACLE_R, SIZE, TASKS, Episode, ToyEnv, make)
 
 # ---------------------------------------------------------------------------------------
 # Scripted experts and their demonstrations
@@ -180,6 +180,22 @@ class ToySuite:
     def expert_outcomes(task: str, n_episodes: int, seed: int) -> tuple[float, int]:
         """(success rate, episodes out of steps) of the task's expert on the given episode seeds."""
         return expert_outcomes(lambda s: run_expert(task, s), n_episodes, seed)
+
+    # what the rendered frames' colours show (toy_env.ToyEnv.render), for the tasks' figure
+    colours = {"agent": (60, 90, 200), "goal": (150, 220, 150), "block": (220, 140, 60),
+               "obstacle, junction, cue": (90, 90, 90), "parking spot": (150, 180, 240),
+               "the fork's other goal": (240, 190, 190)}
+
+    def marks(self, task: str, seed: int) -> dict[str, tuple[float, float]]:
+        """Points of episode `seed` worth an arrow in the tasks' figure, in its pixels: the fork's cue
+        (the junction's marker shifted 3 cm toward the goal's side)."""
+        if task != "fork":
+            return {}
+        env = make(task, render_mode="rgb_array")
+        env.reset(seed=seed)
+        cue = env.state()["aux"] + np.array([env.side * CUE_SHIFT, 0.0])
+        px = env.render().shape[0] / SIZE
+        return {"cue": (cue[0] * px, env.render().shape[0] - cue[1] * px)}
 
     def expert_path(self, task: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
         """The first frame of episode `seed` and the expert's path on it, in the frame's pixels."""

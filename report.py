@@ -1,16 +1,14 @@
-"""Plumbing for `train_toy.py`: atomic file writes, confidence intervals, tables and figures.
+"""Plumbing for `train_toy.py`: the tables of a run and the files it writes (figures: `figures.py`).
 
 Reading order: last; nothing here is the method. Tables follow the paper's Table 1 (rows:
-policies; columns: tasks and their average) and its dynamic-inference figure.
+policies; columns: tasks and their average); every success cell carries its interval.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-import os
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -138,16 +136,19 @@ def default_run_markdown(result: dict) -> str:
 def write_default_run(result: dict, files: "ResultSet", phases: "Phases", t_start: float, suite=None) -> str:
     """The default run's figures, results.md and results.json into `files`; returns results.md.
     `suite` draws the tasks' figure (the toy's by default)."""
-    runs, tasks, dense = result["runs"], result["tasks"], "MoH{3..30}"
-    fixed, dense_runs = main_and_dense(runs, result["config"]["n_exec"])
+    import figures
+
+    runs, tasks, dense, cfg = result["runs"], result["tasks"], "MoH{3..30}", result["config"]
+    fixed, dense_runs = main_and_dense(runs, cfg["n_exec"])
     with phases("figures"):
-        horizon_figure(fixed, tasks, files.path("fig_horizons.png"))
+        figures.horizon_figure(fixed, tasks, files.path("fig_horizons.png"))
         if any(r["execution"] == "dynamic" for r in runs):
-            dynamic_figure(dense_runs, files.path("fig_dynamic.png"))
+            figures.dynamic_figure(dense_runs, files.path("fig_dynamic.png"))
         if dense in result["gate_weights"]:
             horizons = next(r["horizons"] for r in runs if r["name"] == dense)
-            gate_figure(result["gate_weights"][dense], horizons, files.path("fig_gate_weights.png"))
-        tasks_figure(files.path("fig_tasks.png"), suite)
+            figures.gate_figure(result["gate_weights"][dense], horizons, files.path("fig_gate_weights.png"),
+                                f"{dense}, training seed {cfg['seeds'][0]}, {cfg['episodes_per_task']} episodes per task")
+        figures.tasks_figure(files.path("fig_tasks.png"), suite)
     result.update(wall_seconds=time.perf_counter() - t_start, phase_seconds=phases.seconds)
     md = default_run_markdown(result)
     write_text(files.path("results.md"), md)
@@ -170,131 +171,3 @@ class Phases:
             yield
         finally:
             self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - t0
-
-
-# ---------------------------------------------------------------------------------------
-# Figures
-# ---------------------------------------------------------------------------------------
-
-
-def save_figure(fig, path) -> None:
-    import matplotlib.pyplot as plt
-
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight"))
-    plt.close(fig)
-
-
-def pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def horizon_figure(runs: list[dict], tasks: list[str], path) -> None:
-    """Success per task against the single horizon, MoH as horizontal lines (the paper's Fig. 1)."""
-    plt = pyplot()
-    fixed = [r for r in runs if r["execution"] == "fixed"]
-    fig, axes = plt.subplots(1, len(tasks) + 1, figsize=(3.2 * (len(tasks) + 1), 3), sharey=True)
-    for ax, task in zip(axes, [*tasks, "average"]):
-        get = lambda r: r["avg_success"] if task == "average" else r["success"][task]  # noqa: E731
-        singles = sorted({r["horizons"][0] for r in fixed if len(r["horizons"]) == 1})
-        ys = [np.mean([get(r) for r in fixed if r["horizons"] == [h]]) for h in singles]
-        ax.plot(singles, ys, "o-", color="black", label="single horizon")
-        for i, name in enumerate(dict.fromkeys(r["name"] for r in fixed if len(r["horizons"]) > 1)):
-            y = np.mean([get(r) for r in fixed if r["name"] == name])
-            ax.axhline(y, color=f"C{i}", ls="--", label=name)
-        ax.set_title(task)
-        ax.set_xlabel("horizon H")
-        ax.set_xticks(singles)
-    axes[0].set_ylabel("success rate")
-    axes[-1].legend(fontsize=7, loc="lower right")
-    save_figure(fig, path)
-
-
-def tasks_figure(path, suite=None, seed: int = 100_000) -> None:
-    """One frame of every task of `suite` (the toy's by default) at the start of episode `seed`,
-    with its expert's path."""
-    import experts
-
-    suite = suite or experts.TOY
-    plt = pyplot()
-    fig, axes = plt.subplots(1, len(suite.tasks), figsize=(2.6 * len(suite.tasks), 2.8), squeeze=False)
-    for ax, task in zip(axes[0], suite.tasks):
-        frame, path_px = suite.expert_path(task, seed)  # (h, w, 3), (T, 2) in pixels from the top left
-        ax.imshow(frame)
-        ax.plot(path_px[:, 0], path_px[:, 1], "-", color="C3", lw=1)
-        ax.set_title(f"{task} ({len(path_px)} steps)", fontsize=9)
-        ax.set_xticks([])
-        ax.set_yticks([])
-    save_figure(fig, path)
-
-
-def rollout_gif(films: dict[str, tuple[list[np.ndarray], bool]], title: str, path, fps: int = 4) -> None:
-    """One episode per task side by side as an animated GIF (matplotlib's Pillow writer); a
-    finished episode holds its last frame."""
-    from matplotlib import animation
-
-    plt = pyplot()
-    fig, axes = plt.subplots(1, len(films), figsize=(2.2 * len(films), 2.5))
-    shown = []
-    for ax, (task, (frames, success)) in zip(np.atleast_1d(axes), films.items()):
-        shown.append(ax.imshow(frames[0]))
-        ax.set_title(f"{task}: {'success' if success else 'failure'}", fontsize=8)
-        ax.set_xticks([])
-        ax.set_yticks([])
-    fig.suptitle(title, fontsize=8)
-    n = max(len(frames) for frames, _ in films.values())
-
-    def draw(i):
-        for image, (frames, _) in zip(shown, films.values()):
-            image.set_data(frames[min(i, len(frames) - 1)])
-        return shown
-
-    movie = animation.FuncAnimation(fig, draw, frames=n, blit=False)
-
-    def save(tmp: str) -> None:  # Pillow picks the format from the name, so write NAME.tmp.gif first
-        try:
-            movie.save(tmp + ".gif", writer=animation.PillowWriter(fps=fps), dpi=60)
-            os.replace(tmp + ".gif", tmp)
-        finally:
-            Path(tmp + ".gif").unlink(missing_ok=True)
-
-    atomic_write(path, save)
-    plt.close(fig)
-
-
-def dynamic_figure(runs: list[dict], path) -> None:
-    """Average success against throughput: dynamic inference at each r, and fixed prefixes."""
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(4.5, 3.2))
-    for (name, execution, r, n_exec), group in _groups(runs).items():
-        if execution == "dynamic" or (execution == "fixed" and "3..30" in name):
-            x = np.mean([g["throughput"] for g in group])
-            y = np.mean([g["avg_success"] for g in group])
-            ax.plot(x, y, "o" if execution == "dynamic" else "s", color="C0" if execution == "dynamic" else "C1")
-            ax.annotate(f"r={r}" if execution == "dynamic" else f"fixed {n_exec}", (x, y), fontsize=7,
-                        xytext=(3, 3), textcoords="offset points")
-    ax.set_xlabel("throughput (actions executed per chunk)")
-    ax.set_ylabel("average success rate")
-    save_figure(fig, path)
-
-
-def gate_figure(alpha: dict[str, np.ndarray], horizons: list[int], path) -> None:
-    """Mean gate weight per horizon (rows) and chunk step (columns), one panel per task, shown
-    relative to uniform fusion (alpha * |H_k|: 1 = uniform, above 1 = favoured)."""
-    plt = pyplot()
-    tasks = list(alpha)
-    fig, axes = plt.subplots(1, len(tasks), figsize=(3.4 * len(tasks), 2.8))
-    for ax, task in zip(np.atleast_1d(axes), tasks):
-        a = np.asarray(alpha[task])
-        rel = a * (a > 0).sum(axis=0, keepdims=True)
-        im = ax.imshow(np.ma.masked_equal(rel, 0.0), aspect="auto", cmap="coolwarm", vmin=0.5, vmax=1.5)
-        ax.set_yticks(range(len(horizons)), [str(h) for h in horizons], fontsize=6)
-        ax.set_title(task)
-        ax.set_xlabel("chunk step k")
-    np.atleast_1d(axes)[0].set_ylabel("horizon h")
-    fig.colorbar(im, ax=axes, fraction=0.02, label="weight / uniform weight")
-    save_figure(fig, path)

@@ -40,6 +40,7 @@ import torch
 
 import claims
 import experts
+import figures
 import paired
 import report
 import toy_env
@@ -140,7 +141,7 @@ def study_dynamic(ctx: StudyContext) -> dict:
             res = {t: evaluate(policy, t, ctx.eval_seeds, dynamic=dyn, noise_seed=seed) for t in ctx.tasks}
             runs.append(run_record(f"{DENSE} dynamic r={r}", cfg.objective, hs, "dynamic", cfg.dynamic_n, r,
                                    seed, res))
-    report.dynamic_figure(runs, ctx.path("fig_study_dynamic.png"))
+    figures.dynamic_figure(runs, ctx.path("fig_study_dynamic.png"))
     return {"runs": runs}
 
 
@@ -216,7 +217,7 @@ def render_thresholds(rec: dict, cfg: dict, tasks: list[str]) -> str:
 
 def _rollout_figure(trace: list[dict], task: str, path) -> None:
     """The agent's path with each executed chunk in its own colour, and K_exec per replan."""
-    plt = report.pyplot()
+    plt = figures.pyplot()
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(8, 3.6))
     for i, entry in enumerate(trace):
         chunk = (np.array(entry["chunk"])[: entry["k_exec"]] + 1) * toy_env.SIZE / 2
@@ -231,7 +232,7 @@ def _rollout_figure(trace: list[dict], task: str, path) -> None:
     bx.bar(range(len(trace)), [e["k_exec"] for e in trace], color=[f"C{i % 10}" for i in range(len(trace))])
     bx.set_xlabel("replanning step")
     bx.set_ylabel("executed actions K_exec")
-    report.save_figure(fig, path)
+    figures.save_figure(fig, path)
 
 
 def study_ate(ctx: StudyContext, alpha: float = 0.1, k: int = 2) -> dict:
@@ -321,9 +322,10 @@ def study_gate_weights(ctx: StudyContext, steps: int = 3) -> dict:
                          "std_pct": np.std(per_seed, axis=0).tolist()})
     hs = list(ctx.policy(DENSE, ctx.cfg.seeds[0]).horizons)
     task = ctx.tasks[-1]
-    report.gate_figure({f"{task}, {label}": ctx.fixed(name, ctx.cfg.seeds[0])[task].alpha_mean
-                        for label, name in (("with L_bal", DENSE), ("without L_bal", NO_BAL))},
-                       hs, ctx.path("fig_study_gate_weights.png"))
+    figures.gate_figure({f"{task}, {label}": ctx.fixed(name, ctx.cfg.seeds[0])[task].alpha_mean
+                         for label, name in (("with L_bal", DENSE), ("without L_bal", NO_BAL))},
+                        hs, ctx.path("fig_study_gate_weights.png"),
+                        f"{DENSE}, training seed {ctx.cfg.seeds[0]}, {len(ctx.eval_seeds)} episodes")
     return {"rows": rows, "horizons": hs, "steps": steps}
 
 
@@ -379,7 +381,7 @@ def scale_pairs(runs: list[dict]) -> list[tuple[str, str]]:
 def scale_figure(runs: list[dict], tasks: list[str], path) -> None:
     """One column per scale point: success against the single horizon with 95% intervals over the
     seeds, MoH {10, 20, 30} as a line with its band; rows: reach, push-park and the average."""
-    plt = report.pyplot()
+    plt = figures.pyplot()
     points = list(dict.fromkeys(r["point"] for r in runs))
     rows = [t for t in ("reach", "push-park") if t in tasks] + ["average"]
     fig, axes = plt.subplots(len(rows), len(points), figsize=(2.4 * len(points), 2.2 * len(rows)), sharey=True,
@@ -411,7 +413,7 @@ def scale_figure(runs: list[dict], tasks: list[str], path) -> None:
     axes[0, -1].legend(fontsize=6, loc="lower right")
     fig.suptitle(f"scale study: {runs[0]['episodes_per_task']} episodes per task; bars and bands: 95 % over seeds",
                  fontsize=8)
-    report.save_figure(fig, path)
+    figures.save_figure(fig, path)
 
 
 def render_scale(rec: dict, cfg: dict, tasks: list[str]) -> str:

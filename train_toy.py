@@ -25,6 +25,7 @@ import torch
 import claims
 import distributed
 import experts
+import figures
 import provenance
 import report
 import studies
@@ -164,7 +165,7 @@ def _run(cfg: Config, world: distributed.World, suite, record: dict) -> dict:
               "checkpoints_reused": n_cached, "policies_trained": len(names) - n_cached}
     with report.ResultSet(cfg.out) as files:
         with phases("film"):
-            report.rollout_gif(films, f"{film_of}, seed {cfg.seeds[0]}, episode {cfg.eval_seed}",
+            figures.rollout_gif(films, f"{film_of}, seed {cfg.seeds[0]}, episode {cfg.eval_seed}",
                                files.path("rollouts.gif"))
         md = report.write_default_run(result, files, phases, t_start, suite)
     print("\n" + md, flush=True)

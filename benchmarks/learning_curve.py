@@ -99,11 +99,11 @@ def markdown(files: list[str]) -> str:
 def figure(files: list[str], path: str) -> None:
     """Average success against training steps for each horizon: mean over seeds with a 95%
     t-interval over the seeds' averages, on an axis from 0 to 100 %."""
-    import report
+    import figures
 
     steps, runs, _ = load_curve(files)
     seeds = sorted({r["seed"] for r in runs})
-    plt = report.pyplot()
+    plt = figures.pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.4))
     for i, h in enumerate(HORIZONS):
         vals = [np.array([100 * r["avg_success"] for r in runs if r["name"] == f"{h} @{s}"]) for s in steps]
@@ -118,7 +118,7 @@ def figure(files: list[str], path: str) -> None:
     ax.set_title(f"single horizons, seeds {seeds[0]}–{seeds[-1]}, {runs[0]['episodes_per_task']} episodes per task; "
                  "bars: 95 % over seeds", fontsize=7)
     ax.legend(fontsize=7)
-    report.save_figure(fig, path)
+    figures.save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> None:

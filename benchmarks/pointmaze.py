@@ -199,6 +199,7 @@ class MazeSuite:
 
     obs_dim, act_dim, origin = OBS_DIM, ACT_DIM, None
     supports_studies = False
+    colours = {"wall": (90, 90, 90), "goal (success disc)": (150, 220, 150), "agent": (60, 90, 200)}
     code_files = ("benchmarks/pointmaze.py",)  # beside provenance.CODE_FILES, what determines a maze run's numbers
 
     def __init__(self, env_id: str = MAZES[0], maze_map: list | None = None, max_steps: int | None = None):

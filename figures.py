@@ -1,0 +1,194 @@
+"""The figures of a run and of the studies, each with its uncertainty, and the rollout GIF.
+
+Reading order: plumbing, with `report.py`; nothing here is the method. Every plot of a success
+rate draws its 95% interval (over the training seeds with several, Wilson's over the episodes
+with one) and says in its title which policy, seeds and episodes it shows; success axes run from
+0 to 100 % unless said otherwise, so that a difference smaller than its interval does not look
+large.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from outputs import atomic_write
+
+
+def pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, path) -> None:
+    import matplotlib.pyplot as plt
+
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight"))
+    plt.close(fig)
+
+
+def success_interval(runs: list[dict], task: str) -> tuple[float, float, float]:
+    """(mean, low, high) in % of the success on `task` ("average": over the tasks) of `runs` (one
+    per seed): a 95% t-interval over the seeds with several, Wilson's over the episodes with one
+    (the average's episodes pooled over the tasks, as the success table does)."""
+    import paired
+    from report import wilson
+
+    vals = np.array([100 * (r["avg_success"] if task == "average" else r["success"][task]) for r in runs])
+    if len(vals) > 1:
+        half = paired.t_quantile(0.975, len(vals) - 1) * vals.std(ddof=1) / np.sqrt(len(vals))
+        return vals.mean(), vals.mean() - half, vals.mean() + half
+    n = runs[0]["episodes_per_task"] * (len(runs[0]["success"]) if task == "average" else 1)
+    lo, hi = wilson(round(vals[0] / 100 * n), n)
+    return vals[0], 100 * lo, 100 * hi
+
+
+def _caption(runs: list[dict]) -> str:
+    seeds = sorted({r["seed"] for r in runs})
+    spread = "95 % over seeds" if len(seeds) > 1 else "95 % Wilson, episodes only"
+    return f"seeds {seeds[0]}–{seeds[-1]}" if len(seeds) > 1 else f"seed {seeds[0]}", spread
+
+
+def horizon_figure(runs: list[dict], tasks: list[str], path) -> None:
+    """Success per task against the single horizon, each MoH set as a line with its band (the
+    paper's Fig. 1), on a 0-100 % axis."""
+    plt = pyplot()
+    fixed = [r for r in runs if r["execution"] == "fixed"]
+    fig, axes = plt.subplots(1, len(tasks) + 1, figsize=(3.0 * (len(tasks) + 1), 3.1), sharey=True)
+    singles = sorted({r["horizons"][0] for r in fixed if len(r["horizons"]) == 1})
+    for ax, task in zip(axes, [*tasks, "average"]):
+        stats = [success_interval([r for r in fixed if r["horizons"] == [h]], task) for h in singles]
+        mean = np.array([s[0] for s in stats])
+        err = np.array([[s[0] - s[1] for s in stats], [s[2] - s[0] for s in stats]])
+        ax.errorbar(singles, mean, yerr=err, marker="o", color="black", capsize=3, label="single horizon")
+        for i, name in enumerate(dict.fromkeys(r["name"] for r in fixed if len(r["horizons"]) > 1)):
+            m, lo, hi = success_interval([r for r in fixed if r["name"] == name], task)
+            ax.axhline(m, color=f"C{i}", ls="--", label=name)
+            ax.axhspan(lo, hi, color=f"C{i}", alpha=0.12)
+        ax.set_title(task, fontsize=10)
+        ax.set_xlabel("horizon H")
+        ax.set_xticks(singles)
+        ax.set_ylim(0, 100)
+    axes[0].set_ylabel("success, %")
+    axes[-1].legend(fontsize=7, loc="lower right")
+    seeds, spread = _caption(fixed)
+    fig.suptitle(f"fixed execution of {fixed[0]['n_exec']}; {seeds}, {fixed[0]['episodes_per_task']} episodes per "
+                 f"task; bars and bands: {spread}", fontsize=9, y=1.04)
+    save_figure(fig, path)
+
+
+def dynamic_figure(runs: list[dict], path) -> None:
+    """Average success against throughput: dynamic inference at each r, and fixed prefixes, with
+    95% intervals on success; the axis spans at least 40 points, so that differences smaller than
+    the intervals stay small."""
+    import report
+
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(4.8, 3.4))
+    lows, highs = [], []
+    for (name, execution, r, n_exec), group in report._groups(runs).items():
+        if execution == "dynamic" or (execution == "fixed" and "3..30" in name):
+            x = np.mean([g["throughput"] for g in group])
+            m, lo, hi = success_interval(group, "average")
+            dyn = execution == "dynamic"
+            ax.errorbar(x, m, yerr=[[m - lo], [hi - m]], marker="o" if dyn else "s", color="C0" if dyn else "C1",
+                        capsize=3)
+            ax.annotate(f"r={r}" if dyn else f"fixed {n_exec}", (x, m), fontsize=7, xytext=(4, 3),
+                        textcoords="offset points")
+            lows.append(lo)
+            highs.append(hi)
+    centre = (min(lows) + max(highs)) / 2
+    half = max(20.0, (max(highs) - min(lows)) / 2 + 3)
+    ax.set_ylim(max(0.0, centre - half), min(100.0, centre + half))
+    ax.set_xlabel("throughput (actions executed per chunk)")
+    ax.set_ylabel("average success, %")
+    seeds, spread = _caption(runs)
+    ax.set_title(f"MoH{{3..30}}: dynamic inference (blue) and fixed prefixes (orange)\n{seeds}, "
+                 f"{runs[0]['episodes_per_task']} episodes per task; bars: {spread}", fontsize=8)
+    save_figure(fig, path)
+
+
+def gate_figure(alpha: dict[str, np.ndarray], horizons: list[int], path, title: str = "") -> None:
+    """Mean gate weight per horizon (rows) and chunk step (columns), one panel per task, shown
+    relative to uniform fusion (alpha * |H_k|: 1 = uniform, above 1 = favoured)."""
+    plt = pyplot()
+    tasks = list(alpha)
+    fig, axes = plt.subplots(1, len(tasks), figsize=(3.6 * len(tasks), 3.2))
+    for ax, task in zip(np.atleast_1d(axes), tasks):
+        a = np.asarray(alpha[task])
+        rel = a * (a > 0).sum(axis=0, keepdims=True)
+        im = ax.imshow(np.ma.masked_equal(rel, 0.0), aspect="auto", cmap="coolwarm", vmin=0.5, vmax=1.5)
+        ax.set_yticks(range(len(horizons)), [str(h) for h in horizons], fontsize=8)
+        ax.set_title(task, fontsize=10)
+        ax.set_xlabel("chunk step k (0-based)", fontsize=9)
+    np.atleast_1d(axes)[0].set_ylabel("horizon h", fontsize=9)
+    fig.colorbar(im, ax=axes, fraction=0.02, label="weight / uniform weight")
+    fig.suptitle(f"mean gate weight over every predicted chunk{': ' + title if title else ''}", fontsize=9)
+    save_figure(fig, path)
+
+
+def tasks_figure(path, suite=None, seed: int = 100_000) -> None:
+    """One frame of every task of `suite` (the toy's by default) at the start of episode `seed`,
+    with its expert's path, a legend of what the colours are, and the marks a suite names (the
+    fork's cue)."""
+    import experts
+    from matplotlib.patches import Patch
+
+    suite = suite or experts.TOY
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(suite.tasks), figsize=(2.7 * len(suite.tasks), 3.3), squeeze=False)
+    for ax, task in zip(axes[0], suite.tasks):
+        frame, path_px = suite.expert_path(task, seed)  # (h, w, 3), (T, 2) in pixels from the top left
+        ax.imshow(frame)
+        ax.plot(path_px[:, 0], path_px[:, 1], "-", color="C3", lw=1)
+        for label, (x, y) in getattr(suite, "marks", lambda task, seed: {})(task, seed).items():
+            ax.annotate(label, (x, y), xytext=(x - 55, y + 40), fontsize=7, color="black",
+                        arrowprops={"arrowstyle": "->", "lw": 0.8})
+        ax.set_title(f"{task} ({len(path_px)} steps)", fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    legend = [Patch(color=np.array(c) / 255, label=name) for name, c in getattr(suite, "colours", {}).items()]
+    legend.append(Patch(color="C3", label="the expert's path"))
+    fig.legend(handles=legend, loc="lower center", ncol=min(len(legend), 8), fontsize=7, frameon=False)
+    fig.subplots_adjust(bottom=0.15)
+    save_figure(fig, path)
+
+
+def rollout_gif(films: dict[str, tuple[list[np.ndarray], bool]], title: str, path, fps: int = 4) -> None:
+    """One episode per task side by side as an animated GIF (matplotlib's Pillow writer); a
+    finished episode holds its last frame."""
+    from matplotlib import animation
+
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(films), figsize=(2.2 * len(films), 2.5))
+    shown = []
+    for ax, (task, (frames, success)) in zip(np.atleast_1d(axes), films.items()):
+        shown.append(ax.imshow(frames[0]))
+        ax.set_title(f"{task}: {'success' if success else 'failure'}", fontsize=8)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.suptitle(title, fontsize=8)
+    n = max(len(frames) for frames, _ in films.values())
+
+    def draw(i):
+        for image, (frames, _) in zip(shown, films.values()):
+            image.set_data(frames[min(i, len(frames) - 1)])
+        return shown
+
+    movie = animation.FuncAnimation(fig, draw, frames=n, blit=False)
+
+    def save(tmp: str) -> None:  # Pillow picks the format from the name, so write NAME.tmp.gif first
+        try:
+            movie.save(tmp + ".gif", writer=animation.PillowWriter(fps=fps), dpi=60)
+            os.replace(tmp + ".gif", tmp)
+        finally:
+            Path(tmp + ".gif").unlink(missing_ok=True)
+
+    atomic_write(path, save)
+    plt.close(fig)
