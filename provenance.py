@@ -64,8 +64,9 @@ def fingerprint(extra_files: tuple[str, ...] = (), root: Path | None = None) -> 
 
     root = root or ROOT
     digest = hashlib.sha256(torch.__version__.encode())
-    for name in (*CODE_FILES, *extra_files):
-        digest.update(name.encode() + b"\0" + _source_without_docs(root / name).encode())
+    for name in (*CODE_FILES, *extra_files):  # a file an older commit did not have counts as absent
+        code = _source_without_docs(root / name) if (root / name).exists() else "<absent>"
+        digest.update(name.encode() + b"\0" + code.encode())
     return digest.hexdigest()[:16]
 
 
@@ -169,13 +170,12 @@ def backfill(result: dict, at_commit: str) -> dict:
     if result.get("suite", "toy") != "toy":
         raise ValueError("results: only a toy run can be backfilled (a maze's identity is not in its old file)")
     with tempfile.TemporaryDirectory() as tmp:
+        if subprocess.run(["git", "cat-file", "-e", f"{at_commit}^{{commit}}"], cwd=ROOT).returncode:
+            raise ValueError(f"commit: {at_commit} is not a commit of this repository")
         for name in CODE_FILES:
-            try:
-                text = subprocess.run(["git", "show", f"{at_commit}:{name}"], cwd=ROOT, capture_output=True,
-                                      text=True, check=True).stdout
-            except subprocess.CalledProcessError:
-                raise ValueError(f"commit: {at_commit} has no {name}") from None
-            (Path(tmp) / name).write_text(text)
+            shown = subprocess.run(["git", "show", f"{at_commit}:{name}"], cwd=ROOT, capture_output=True, text=True)
+            if shown.returncode == 0:  # a file the commit did not have yet stays absent
+                (Path(tmp) / name).write_text(shown.stdout)
         digest = fingerprint(root=Path(tmp))
     return {**result, "suite": "toy", "suite_key": {},
             "provenance": {"commit": at_commit, "fingerprint": digest, "world_size": 1, "backfilled": True}}
