@@ -77,15 +77,15 @@ def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
     # what determines the numbers, read now, while the code that runs is the code on disk
-    record = provenance.record(suite, world.size)
+    identity = provenance.record(suite, world.size)
     try:
-        return _run(cfg, world, suite, record)
+        return _run(cfg, world, suite, identity)
     finally:
         for lock in locks:
             lock.release()
 
 
-def _run(cfg: Config, world: distributed.World, suite, record: dict) -> dict:
+def _run(cfg: Config, world: distributed.World, suite, identity: dict) -> dict:
     torch.set_num_threads(cfg.threads)
     t_start, log, phases = time.perf_counter(), Log(world.main), report.Phases()
     if world.main:
@@ -99,7 +99,7 @@ def _run(cfg: Config, world: distributed.World, suite, record: dict) -> dict:
     # statistics come from the default run's 30-step chunks, whatever policies are trained.
     H_data = max(SPECS[n]["horizons"][-1] for n in [*cfg.policy_names(), *SINGLES])
     trainer = Trainer(cfg, SPECS, world, log, suite, chunk_len=H_data, stats_len=max(hs[-1] for _, hs in POLICIES),
-                      fingerprint=record["provenance"]["fingerprint"])
+                      fingerprint=identity["provenance"]["fingerprint"])
     with phases("demonstrations"):
         first = trainer.data(cfg.seeds[0])  # the other seeds' are built where they are trained
     log("data", seed=cfg.seeds[0], samples=len(first.obs), chunk=H_data, fill="last-action",
@@ -108,7 +108,7 @@ def _run(cfg: Config, world: distributed.World, suite, record: dict) -> dict:
         if world.size > 1:
             raise SystemExit("error: --study runs in one process, not under torchrun")
         return studies.run(cfg, tasks, list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task)),
-                           trainer, t_start, record)
+                           trainer, t_start, identity)
     with phases("expert"):
         outcomes = {t: suite.expert_outcomes(t, cfg.episodes_per_task, cfg.eval_seed) for t in tasks}
     expert, expert_out = {t: o[0] for t, o in outcomes.items()}, {t: o[1] for t, o in outcomes.items()}
@@ -159,7 +159,7 @@ def _run(cfg: Config, world: distributed.World, suite, record: dict) -> dict:
 
     # -- report: one set of files, replaced together --
     actions = cfg.representation if suite.origin is not None else "the env's actions as they are"
-    result = {"config": dataclasses.asdict(cfg), **record, "actions": actions,
+    result = {"config": dataclasses.asdict(cfg), **identity, "actions": actions,
               "tasks": tasks, "expert_success": expert, "expert_out_of_steps": expert_out, "runs": runs,
               "comparisons": claims.default_comparisons(runs, tasks, cfg.n_exec), "gate_weights": alphas,
               "checkpoints_reused": n_cached, "policies_trained": len(names) - n_cached}
