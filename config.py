@@ -125,8 +125,9 @@ class Config:
                                  f"{seed} (episode seeds {d_lo}..{d_hi - 1}); expected a range outside them")
         if not self.dynamic_r or any(not (r > 0 and math.isfinite(r)) for r in self.dynamic_r):
             raise ValueError(f"--dynamic-r: expected finite numbers > 0, got {self.dynamic_r}")
-        if "all" in self.study:
-            self.study = [s for s in studies.STUDIES if s != "scale"]
+        if "all" in self.study:  # the paper's nine; scale (ours, and the costliest) only when named
+            named = [s for s in self.study if s != "all"]
+            self.study = list(dict.fromkeys([*(s for s in studies.STUDIES if s != "scale"), *named]))
         unknown = [s for s in self.study if s not in studies.STUDIES]
         if unknown:
             raise ValueError(f"--study: expected names from {list(studies.STUDIES)} or 'all', got {unknown}")

@@ -23,19 +23,13 @@ import training
 from policy import PolicyConfig
 
 ROOT = Path(__file__).resolve().parents[1]
-QUICK = ["--quick", "--jobs", "1", "--episodes-per-task", "2"]
+QUICK = ["--quick", "--jobs", "1"]
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    """Two quick runs on disjoint training seeds and one on both, sharing their checkpoints."""
-    root = tmp_path_factory.mktemp("tools")
-    ckpt = str(root / "ckpt")
-    out = {}
-    for name, seeds in (("both", ["0", "1"]), ("zero", ["0"]), ("one", ["1"])):
-        tt.main([*QUICK, "--seeds", *seeds, "--ckpt-dir", ckpt, "--out", str(root / name)])
-        out[name] = root / name / "results.json"
-    return out
+def runs(quick_runs):
+    """The results.json of the session's quick runs on seeds 0 and 1 together, and on each alone."""
+    return {name: quick_runs[name] / "results.json" for name in ("both", "zero", "one")}
 
 
 def cli(*args):
@@ -114,7 +108,7 @@ def test_claims_refuses_files_in_the_wrong_places_and_runs_that_cannot_decide(ru
 
 def test_claims_refuses_a_study_of_other_episodes_or_config(runs, tmp_path):
     res = json.loads(runs["zero"].read_text())
-    for field, value in (("episodes_per_task", 3), ("train_steps", 99)):
+    for field, value in (("episodes_per_task", 4), ("train_steps", 99)):
         study = {k: v for k, v in res.items() if k != "runs"} | {"studies": {}}
         study["config"] = {**study["config"], field: value}
         one_line_error(*cli("claims.py", str(runs["zero"]), saved(tmp_path, "s.json", study))[::2], f"config.{field}")
@@ -199,7 +193,7 @@ def test_joining_mazes_refuses_the_toy_other_seeds_other_episodes_and_duplicate_
     a, b = maze("UMaze"), maze("Medium")
     assert "| H=10 |" in ledger.tasks_markdown([("a", a), ("b", b)])
     for other, message in ((res, "^suite: "), (maze("Medium", seeds=[1]), "^config.seeds: "),
-                           (maze("Medium", episodes_per_task=3), "^config.episodes_per_task: "),
+                           (maze("Medium", episodes_per_task=4), "^config.episodes_per_task: "),
                            (maze("UMaze"), "^tasks: expected files with distinct tasks")):
         with pytest.raises(ValueError, match=message):
             ledger.merge_tasks([("a", a), ("b", other)])

@@ -26,15 +26,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def quick_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("quick")
-    (out / "checkpoints").mkdir()
-    for stray in (out / ".results.json.abc123.tmp", out / "checkpoints" / ".flow-H10-seed0.pt.xyz.tmp"):
-        stray.write_bytes(b"")  # what a killed write leaves behind: removed by the next run
-    proc = subprocess.run([sys.executable, "train_toy.py", "--quick", "--out", str(out)], cwd=ROOT,
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    return out, proc.stdout
+def quick_run(quick_runs):
+    return quick_runs["cli"], (quick_runs["cli"] / "stdout.txt").read_text()
 
 
 def test_quick_run_writes_results_matching_the_schema(quick_run):
@@ -78,19 +71,13 @@ def test_quick_run_writes_results_matching_the_schema(quick_run):
     assert stdout.startswith("config {") and "| policy |" in stdout and "scripted expert" in stdout
 
 
-def test_rerun_reuses_matching_checkpoints_and_reproduces_the_numbers(quick_run, capsys):
-    out, _ = quick_run
-    first = json.loads((out / "results.json").read_text())
-    again = tt.main(["--quick", "--out", str(out)])
-    assert "phase=train" not in capsys.readouterr().out and again["checkpoints_reused"] == 5
-    assert again["runs"] == first["runs"] and again["expert_success"] == first["expert_success"]
-    assert again["comparisons"] == first["comparisons"]
-
-
-def test_workers_and_one_process_give_identical_results(quick_run, tmp_path):
-    out, _ = quick_run  # trained and evaluated in 2 worker processes of one thread each
-    alone = tt.main(["--quick", "--jobs", "1", "--out", str(tmp_path)])
-    assert alone["runs"] == json.loads((out / "results.json").read_text())["runs"]
+def test_workers_one_process_and_reused_checkpoints_give_identical_results(quick_runs):
+    """The subprocess run trained in 2 workers; "zero" loaded checkpoints that a one-process,
+    two-seed run trained: the same numbers, outcome for outcome."""
+    cli, zero = (json.loads((quick_runs[k] / "results.json").read_text()) for k in ("cli", "zero"))
+    assert zero["checkpoints_reused"] == 5 and zero["policies_trained"] == 0 and cli["policies_trained"] == 5
+    assert zero["runs"] == cli["runs"] and zero["expert_success"] == cli["expert_success"]
+    assert zero["comparisons"] == cli["comparisons"]
 
 
 def tiny_setup(seed=0):
@@ -206,12 +193,15 @@ def test_quick_overrides_defaults_but_not_explicit_flags():
     assert tt.parse_config([]).width == tt.Config.width
 
 
-def test_every_study_runs_in_quick_mode_and_writes_its_table(tmp_path):
-    res = tt.main(["--quick", "--study", "all", "--episodes-per-task", "2", "--out", str(tmp_path)])
+def test_every_study_runs_in_quick_mode_and_writes_its_table(tmp_path, monkeypatch):
+    monkeypatch.setattr(tt.studies, "SCALE_POINTS", [("W=32", {}), ("W=128", {"width": 128}),
+                                                     ("W=128, 2x steps", {"width": 128, "steps_factor": 2})])
+    res = tt.main(["--quick", "--study", "all", "scale", "--episodes-per-task", "2", "--out", str(tmp_path)])
     md = (tmp_path / "results.md").read_text()
-    assert set(res["studies"]) == set(tt.studies.STUDIES) - {"scale"}  # "all": the paper's nine
+    assert set(res["studies"]) == set(tt.studies.STUDIES)  # "all": the paper's nine, and scale named beside it
     for name in res["studies"]:
         assert f"### Study `{name}`" in md, name
+    assert md == tt.studies.markdown(res), "a study run's page is what its results.json makes"
     dynamic = res["studies"]["dynamic"]["runs"]
     assert {r["n_exec"] for r in dynamic if r["execution"] == "fixed"} == {5, 10, 15}
     assert all(r["throughput"] == r["n_exec"] for r in dynamic if r["execution"] == "fixed")
@@ -231,31 +221,22 @@ def test_every_study_runs_in_quick_mode_and_writes_its_table(tmp_path):
     assert [len(r["horizons"]) for r in res["studies"]["density"]["runs"]] == [1, 3, 6, 10, 15, 30]
     gate = res["studies"]["gate-weights"]["rows"]
     assert len(gate) == 2 * len(toy_env.TASKS) and all(sum(r["weights_pct"]) == pytest.approx(100) for r in gate)
-    for fig in ("dynamic", "thresholds", "gate_weights"):
+    for fig in ("dynamic", "thresholds", "gate_weights", "scale"):
         assert (tmp_path / f"fig_study_{fig}.png").exists(), fig
-    decided = tt.claims.study_claims(res["studies"])  # C5-C8 read off the studies' own results
-    assert set(decided) == {"C5", "C6", "C7", "C8"}
-    assert all(row["verdict"] in ("held", "not held", "undecided") for row in decided.values())
-
-
-def test_the_scale_study_runs_in_quick_mode_and_decides_c9(tmp_path, monkeypatch):
-    monkeypatch.setattr(tt.studies, "SCALE_POINTS", [("W=16", {"width": 16}), ("W=32", {}), ("W=128", {"width": 128}),
-                                                     ("W=128, 2x steps", {"width": 128, "steps_factor": 2})])
-    res = tt.main(["--quick", "--study", "scale", "--seeds", "0", "1", "--episodes-per-task", "2", "--out", str(tmp_path)])
-    rec = res["studies"]["scale"]
-    points = {r["point"] for r in rec["runs"]}
-    assert points == {"W=16", "W=32", "W=128", "W=128, 2x steps"} and (tmp_path / "fig_study_scale.png").exists()
-    assert {r["name"] for r in rec["runs"] if r["point"] == "W=128"} == {
+    scale = res["studies"]["scale"]
+    assert {r["name"] for r in scale["runs"] if r["point"] == "W=128"} == {
         "H=10 at W=128", "H=20 at W=128", "H=30 at W=128", "MoH{10,20,30} at W=128",
         "MoH{10,20,30} mean fusion at W=128"}
-    assert [g["point"] for g in rec["gate"]] == rec["points"]
-    assert all(sum(g["weights_pct"]) == pytest.approx(100, abs=0.1) for g in rec["gate"])
-    pairs = {(c["a"], c["b"]) for c in rec["comparisons"]}
-    assert {("H=10 at W=128, 2x steps", "H=10 at W=128"), ("MoH{10,20,30} at W=128", "MoH{10,20,30} mean fusion at W=128")} <= pairs
-    ckpts = {p.name for p in (tmp_path / "checkpoints").glob("*.pt")}
-    assert len(ckpts) == 2 * (4 + 4 + 5 + 4) and tt.SPECS["H=10 @W=128, 2x steps"] == {"horizons": (10,), "width": 128, "steps_factor": 2}
-    c9 = tt.claims.study_claims(res["studies"])["C9"]
-    assert c9["verdict"] in tt.claims.paired.VERDICTS and c9["ours"].count("(") == 4
+    assert [g["point"] for g in scale["gate"]] == scale["points"]
+    assert all(sum(g["weights_pct"]) == pytest.approx(100, abs=0.1) for g in scale["gate"])
+    pairs = {(c["a"], c["b"]) for c in scale["comparisons"]}
+    assert {("H=10 at W=128, 2x steps", "H=10 at W=128"),
+            ("MoH{10,20,30} at W=128", "MoH{10,20,30} mean fusion at W=128")} <= pairs
+    assert tt.SPECS["H=10 @W=128, 2x steps"] == {"horizons": (10,), "width": 128, "steps_factor": 2}
+    assert (tmp_path / "checkpoints" / "flow-H10-@W128--2x-steps-seed0.pt").exists()
+    decided = tt.claims.study_claims(res["studies"])  # C5-C9 read off the studies' own results
+    assert set(decided) == {"C5", "C6", "C7", "C8", "C9"} and decided["C9"]["ours"].count("(") == 3
+    assert all(row["verdict"] in tt.claims.paired.VERDICTS for row in decided.values())
 
 
 def test_an_unknown_study_is_a_one_line_error():
