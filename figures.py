@@ -160,6 +160,28 @@ def tasks_figure(path, suite=None, seed: int = 100_000) -> None:
     save_figure(fig, path)
 
 
+def executed_chunks_figure(trace: list[dict], task: str, path) -> None:
+    """The agent's path with each executed chunk in its own colour, and K_exec per replan."""
+    import toy_env
+
+    plt = pyplot()
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(8, 3.6))
+    for i, entry in enumerate(trace):
+        chunk = (np.array(entry["chunk"])[: entry["k_exec"]] + 1) * toy_env.SIZE / 2
+        start = (np.array(entry["agent"]) + 1) * toy_env.SIZE / 2
+        path_xy = np.vstack([start, chunk])
+        ax.plot(path_xy[:, 0], path_xy[:, 1], "-", color=f"C{i % 10}", lw=2)
+        ax.plot(*start, "k.", ms=4)
+    ax.set_xlim(0, toy_env.SIZE)
+    ax.set_ylim(0, toy_env.SIZE)
+    ax.set_aspect("equal")
+    ax.set_title(f"{task}: executed chunks (commanded targets)", fontsize=8)
+    bx.bar(range(len(trace)), [e["k_exec"] for e in trace], color=[f"C{i % 10}" for i in range(len(trace))])
+    bx.set_xlabel("replanning step")
+    bx.set_ylabel("executed actions K_exec")
+    save_figure(fig, path)
+
+
 def rollout_gif(films: dict[str, tuple[list[np.ndarray], bool]], title: str, path, fps: int = 4) -> None:
     """One episode per task side by side as an animated GIF (matplotlib's Pillow writer); a
     finished episode holds its last frame."""

@@ -27,8 +27,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent
 
 # The modules whose code determines a run's numbers (a suite may add its own, `code_files`).
-CODE_FILES = ("moh.py", "flow.py", "consensus.py", "policy.py", "data.py", "training.py", "rollout.py", "config.py",
-              "distributed.py", "toy_env.py", "experts.py", "train_toy.py", "studies.py")
+CODE_FILES = ("moh.py", "flow.py", "consensus.py", "policy.py", "data.py", "training.py", "rollout.py",
+              "distributed.py", "toy_env.py", "experts.py", "config.py", "train_toy.py", "studies.py", "scale.py")
 
 GROUPS = {
     "benchmark": ("suite", "suite_key", "tasks"),

@@ -1,18 +1,18 @@
 """The paper's analyses rerun on the toy: `python train_toy.py --study NAME [NAME ...]` or `--study all`.
 
-Reading order: after `train_toy.py`, which builds the models these studies reuse. Each study
-takes trained policies (the default run's checkpoints wherever configs coincide, and the
-variants of STUDY_POLICIES otherwise) and returns a markdown table, a JSON record and, where it
-helps, a figure. Policies missing from the checkpoints are trained up front, `--jobs` at a time
-(see `training.Trainer.pretrain`); fixed-execution rollouts are evaluated once and shared by the studies.
+Reading order: after `train_toy.py`, which builds the models these studies reuse, and before
+`scale.py` (our own study). Each study takes trained policies (the default run's checkpoints
+wherever configs coincide, the variants of STUDY_POLICIES otherwise) and returns a JSON record,
+which a render function turns into a markdown table; some draw a figure. Missing policies are
+trained first, `--jobs` at a time, and the fixed-execution rollouts the studies share are
+evaluated in the same workers as each policy is trained (`run`).
 
 - `dynamic` (section "Effect of Dynamic Inference", Fig. dynamic): success against throughput for
   Algorithm 1 at several r, beside fixed prefixes of 5, 10 and 15 actions;
 - `l1-error` (appendix "Per-Step Action Error Analysis", Table l1_error): mean l1 error of the
   first 5 predicted actions of the single horizons 10, 20, 30, on training and held-out demos;
-- `thresholds` (appendix "Threshold Design in Dynamic Inference" and the rollout figure of
-  "Example of Dynamic Inference"): along one rollout of the longest task, the threshold and the
-  executed chunk length at every replanning step, and a picture of that rollout;
+- `thresholds` (appendix "Threshold Design in Dynamic Inference", "Example of Dynamic Inference"):
+  the threshold and K_exec at every replanning step of one rollout of the longest task;
 - `ate` (section "Comparison with Temporal Ensemble Strategy", Table temporal_ensemble): the
   single horizon H = 30 and MoH {3, ..., 30}, each with fixed 5-step execution and with CogACT's
   adaptive temporal ensemble (alpha = 0.1, the last K = 2 chunks, one action per policy call);
@@ -21,8 +21,7 @@ helps, a figure. Policies missing from the checkpoints are trained up front, `--
 - `ablations` (Table ablation_fusion): H = 30; ten identical horizons; the single horizon with
   MoH's implicit step weights (`moh.implicit_step_weights`); average fusion; no L_bal; full MoH;
 - `density` (Table ablation_horizon_gap): H_max = 30 with strides 10, 5, 3, 2, 1;
-- `max-horizon` (Table effect_max_horizon): ten horizon groups up to H_max = 10, 30, 50, each
-  beside the single horizon H_max;
+- `max-horizon` (Table effect_max_horizon): ten horizon groups up to H_max = 10, 30, 50, beside H_max;
 - `gate-weights` (Table weight_stats and the L_bal figure of the appendix): the mean gate weight
   per horizon over the first 3 steps of the executed chunks, per task, with and without L_bal.
 """
@@ -43,6 +42,7 @@ import experts
 import figures
 import paired
 import report
+import scale
 import toy_env
 import training
 from moh import horizons_from_stride
@@ -65,35 +65,8 @@ STUDY_POLICIES: dict[str, dict] = {
     "MoH{1..10}": {"horizons": horizons_from_stride(10, 1)},  # max-horizon
     "H=50": {"horizons": (50,)},  # max-horizon
     "MoH{5..50}": {"horizons": horizons_from_stride(50, 5)},  # max-horizon
+    **scale.SCALE_POLICIES,  # the scale study (scale.py)
 }
-
-# The scale study's points: (label, run-level overrides of the policy), the default run's own first
-# among the widths; then the under-trained contrast and the widest width at twice the steps.
-SCALE_POINTS = [("W=16", {"width": 16}), ("W=32", {}), ("W=64", {"width": 64}), ("W=128", {"width": 128}),
-                ("W=32, 1/3 steps", {"steps_factor": 1 / 3}), ("W=128, 2x steps", {"width": 128, "steps_factor": 2})]
-SCALE_SINGLES, SCALE_MOH, SCALE_MEAN = ("H=10", "H=20", "H=30"), "MoH{10,20,30}", "MoH{10,20,30} mean fusion"
-SCALE_MEAN_AT = ("W=64", "W=128")  # where average fusion runs beside the gate
-TWICE_SEEDS = 3  # the twice-the-steps point trains the run's first three seeds only
-
-
-def seeds_of(name: str, seeds: list[int]) -> list[int]:
-    """The training seeds a study trains policy `name` on: all, but the first three at twice the steps."""
-    return seeds[:TWICE_SEEDS] if STUDY_POLICIES.get(name, {}).get("steps_factor", 1) > 1 else seeds
-
-
-def scale_policies(point: str, overrides: dict) -> dict[str, str]:
-    """base policy name -> the name it trains under at this scale point (the default run's at W=32)."""
-    bases = [*SCALE_SINGLES, SCALE_MOH] + ([SCALE_MEAN] if point in SCALE_MEAN_AT else [])
-    return {b: b if not overrides else f"{b} @{point}" for b in bases}
-
-
-for _point, _over in SCALE_POINTS:
-    for _base, _name in scale_policies(_point, _over).items():
-        if _name != _base:
-            _hs = (10, 20, 30) if "MoH" in _base else (int(_base[2:]),)
-            STUDY_POLICIES[_name] = {"horizons": _hs, **_over, **({"fusion": "mean"} if _base == SCALE_MEAN else {})}
-STUDY_POLICIES[SCALE_MEAN] = {"horizons": (10, 20, 30), "fusion": "mean"}
-
 
 @dataclass
 class StudyContext:
@@ -144,10 +117,6 @@ def study_dynamic(ctx: StudyContext) -> dict:
     figures.dynamic_figure(runs, ctx.path("fig_study_dynamic.png"))
     return {"runs": runs}
 
-
-def render_dynamic(rec: dict, cfg: dict, tasks: list[str]) -> str:
-    return (f"### Study `dynamic`: fixed prefixes against Algorithm 1 (n={cfg['dynamic_n']}, m={cfg['dynamic_m']}), "
-            f"seeds {cfg['seeds']}\n\n{report.success_table(rec['runs'], tasks)}\n")
 
 
 def _first_actions_l1(policy: NormalizedPolicy, demos, k: int = 5, seed: int = 0) -> float:
@@ -203,7 +172,7 @@ def study_thresholds(ctx: StudyContext) -> dict:
         steps.append({"replan": i, "env_step": t, "k_exec": entry["k_exec"],
                       "threshold": float(r * d[:cfg.dynamic_n].mean()), "d_max": float(d.max())})
         t += entry["k_exec"]
-    _rollout_figure(res.trace, task, ctx.path("fig_study_thresholds.png"))
+    figures.executed_chunks_figure(res.trace, task, ctx.path("fig_study_thresholds.png"))
     return {"task": task, "r": r, "success": bool(res.success[0]), "steps": steps, "episode": ctx.eval_seeds[0]}
 
 
@@ -213,26 +182,6 @@ def render_thresholds(rec: dict, cfg: dict, tasks: list[str]) -> str:
             f"dynamic inference r={rec['r']}, n={cfg['dynamic_n']}, m={cfg['dynamic_m']}; success: {rec['success']}\n\n"
             "| replanning step | env step | executed actions | threshold |\n| --- | --- | --- | --- |\n"
             + "\n".join(lines) + "\n")
-
-
-def _rollout_figure(trace: list[dict], task: str, path) -> None:
-    """The agent's path with each executed chunk in its own colour, and K_exec per replan."""
-    plt = figures.pyplot()
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(8, 3.6))
-    for i, entry in enumerate(trace):
-        chunk = (np.array(entry["chunk"])[: entry["k_exec"]] + 1) * toy_env.SIZE / 2
-        start = (np.array(entry["agent"]) + 1) * toy_env.SIZE / 2
-        path_xy = np.vstack([start, chunk])
-        ax.plot(path_xy[:, 0], path_xy[:, 1], "-", color=f"C{i % 10}", lw=2)
-        ax.plot(*start, "k.", ms=4)
-    ax.set_xlim(0, toy_env.SIZE)
-    ax.set_ylim(0, toy_env.SIZE)
-    ax.set_aspect("equal")
-    ax.set_title(f"{task}: executed chunks (commanded targets)", fontsize=8)
-    bx.bar(range(len(trace)), [e["k_exec"] for e in trace], color=[f"C{i % 10}" for i in range(len(trace))])
-    bx.set_xlabel("replanning step")
-    bx.set_ylabel("executed actions K_exec")
-    figures.save_figure(fig, path)
 
 
 def study_ate(ctx: StudyContext, alpha: float = 0.1, k: int = 2) -> dict:
@@ -250,10 +199,6 @@ def study_ate(ctx: StudyContext, alpha: float = 0.1, k: int = 2) -> dict:
     return {"runs": runs, "alpha": alpha, "k": k}
 
 
-def render_ate(rec: dict, cfg: dict, tasks: list[str]) -> str:
-    return (f"### Study `ate`: adaptive temporal ensemble (alpha={rec['alpha']}, K={rec['k']}) against MoH, seeds "
-            f"{cfg['seeds']}\n\n{report.success_table(rec['runs'], tasks)}\n")
-
 
 def study_regression(ctx: StudyContext) -> dict:
     cfg, runs = ctx.cfg, []
@@ -266,10 +211,6 @@ def study_regression(ctx: StudyContext) -> dict:
     return {"runs": runs}
 
 
-def render_regression(rec: dict, cfg: dict, tasks: list[str]) -> str:
-    return (f"### Study `regression`: one-step L1 regression policies (pi_reg), fixed execution of {cfg['n_exec']}, "
-            f"seeds {cfg['seeds']}\n\n{report.success_table(rec['runs'], tasks)}\n")
-
 
 ABLATIONS = [("baseline H=30", "H=30"), ("+MoH, 10 identical horizons (all 30)", "MoH 10x{30}"),
              ("+loss reweighting, no MoH", "H=30 reweighted"), ("+MoH, average fusion", "MoH{3..30} mean fusion"),
@@ -280,10 +221,6 @@ def study_ablations(ctx: StudyContext) -> dict:
     return {"runs": ctx.success_runs(ABLATIONS)}
 
 
-def render_ablations(rec: dict, cfg: dict, tasks: list[str]) -> str:
-    return (f"### Study `ablations`: mixture and balance variants at H_max = 30, stride 3, fixed execution of "
-            f"{cfg['n_exec']}, seeds {cfg['seeds']}\n\n{report.success_table(rec['runs'], tasks)}\n")
-
 
 DENSITY = [("H=30 (single)", "H=30"), ("d=10 {10,20,30}", "MoH{10,20,30}"), ("d=5 {5,...,30}", "MoH{5..30}"),
            ("d=3 {3,...,30}", DENSE), ("d=2 {2,...,30}", "MoH{2..30}"), ("d=1 {1,...,30}", "MoH{1..30}")]
@@ -293,10 +230,6 @@ def study_density(ctx: StudyContext) -> dict:
     return {"runs": ctx.success_runs(DENSITY)}
 
 
-def render_density(rec: dict, cfg: dict, tasks: list[str]) -> str:
-    return (f"### Study `density`: H_max = 30 with horizon stride d, fixed execution of {cfg['n_exec']}, "
-            f"seeds {cfg['seeds']}\n\n{report.success_table(rec['runs'], tasks)}\n")
-
 
 MAX_HORIZON = [("H=10", "H=10"), ("MoH{1,...,10}", "MoH{1..10}"), ("H=30", "H=30"), ("MoH{3,...,30}", DENSE),
                ("H=50", "H=50"), ("MoH{5,...,50}", "MoH{5..50}")]
@@ -305,10 +238,6 @@ MAX_HORIZON = [("H=10", "H=10"), ("MoH{1,...,10}", "MoH{1..10}"), ("H=30", "H=30
 def study_max_horizon(ctx: StudyContext) -> dict:
     return {"runs": ctx.success_runs(MAX_HORIZON)}
 
-
-def render_max_horizon(rec: dict, cfg: dict, tasks: list[str]) -> str:
-    return (f"### Study `max-horizon`: 10 horizon groups with H_max = 10, 30, 50 against single horizons, fixed "
-            f"execution of {cfg['n_exec']}, seeds {cfg['seeds']}\n\n{report.success_table(rec['runs'], tasks)}\n")
 
 
 def study_gate_weights(ctx: StudyContext, steps: int = 3) -> dict:
@@ -340,95 +269,6 @@ def render_gate_weights(rec: dict, cfg: dict, tasks: list[str]) -> str:
             f"largest std over seeds in the row)\n\n{head}" + "\n".join(lines) + "\n")
 
 
-def study_scale(ctx: StudyContext) -> dict:
-    """Single horizons 10, 20, 30 and MoH {10, 20, 30} at each scale point (Fig. 1 of the paper,
-    once per width and training length), average fusion beside the gate at W = 64 and 128, and
-    the gate's mean weight per horizon (first 3 steps of the executed chunks) at every point."""
-    cfg, runs, gate = ctx.cfg, [], []
-    for point, overrides in SCALE_POINTS:
-        seeds = seeds_of(scale_policies(point, overrides)[SCALE_MOH], cfg.seeds)
-        for base, name in scale_policies(point, overrides).items():
-            for seed in seeds:
-                hs = list(ctx.policy(name, seed).horizons)
-                runs.append({**run_record(f"{base} at {point}", cfg.objective, hs, "fixed", cfg.n_exec, None, seed,
-                                          ctx.fixed(name, seed)), "point": point})
-        per_seed = [100 * np.mean([ctx.fixed(scale_policies(point, overrides)[SCALE_MOH], s)[t].alpha_mean[:, :3]
-                                   .mean(axis=1) for t in ctx.tasks], axis=0) for s in seeds]
-        gate.append({"point": point, "weights_pct": np.mean(per_seed, axis=0).tolist(),
-                     "half95_pct": (paired.t_quantile(0.975, len(seeds) - 1) * np.std(per_seed, axis=0, ddof=1)
-                                    / np.sqrt(len(seeds))).tolist() if len(seeds) > 1 else None})
-    scale_figure(runs, ctx.tasks, ctx.path("fig_study_scale.png"))
-    return {"runs": runs, "gate": gate, "points": [p for p, _ in SCALE_POINTS]}
-
-
-def scale_pairs(runs: list[dict]) -> list[tuple[str, str]]:
-    out = []
-    for point in dict.fromkeys(r["point"] for r in runs):
-        names = {r["name"] for r in runs if r["point"] == point}
-        best = claims.best_single_at(runs, point)
-        worst = min(SCALE_SINGLES, key=lambda h: np.mean([r["avg_success"] for r in runs
-                                                          if r["name"] == f"{h} at {point}"]))
-        out += [(f"{SCALE_MOH} at {point}", f"{best} at {point}"), (f"{best} at {point}", f"{worst} at {point}")]
-        if f"{SCALE_MEAN} at {point}" in names:
-            out.append((f"{SCALE_MOH} at {point}", f"{SCALE_MEAN} at {point}"))
-    twice, names = "W=128, 2x steps", {r["name"] for r in runs}
-    # does the widest point's plateau hold? (paired on the twice point's seeds)
-    out += [(f"{h} at {twice}", f"{h} at W=128") for h in (*SCALE_SINGLES, SCALE_MOH)
-            if {f"{h} at {twice}", f"{h} at W=128"} <= names]
-    return out
-
-
-def scale_figure(runs: list[dict], tasks: list[str], path) -> None:
-    """One column per scale point: success against the single horizon with 95% intervals over the
-    seeds, MoH {10, 20, 30} as a line with its band; rows: reach, push-park and the average."""
-    plt = figures.pyplot()
-    points = list(dict.fromkeys(r["point"] for r in runs))
-    rows = [t for t in ("reach", "push-park") if t in tasks] + ["average"]
-    fig, axes = plt.subplots(len(rows), len(points), figsize=(2.4 * len(points), 2.2 * len(rows)), sharey=True,
-                             squeeze=False)
-
-    def stats(name, task):
-        v = np.array([100 * (r["avg_success"] if task == "average" else r["success"][task]) for r in runs
-                      if r["name"] == name])
-        half = paired.t_quantile(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0
-        return v.mean(), half, len(v)
-
-    for i, task in enumerate(rows):
-        for j, point in enumerate(points):
-            ax = axes[i, j]
-            hs = [int(h[2:]) for h in SCALE_SINGLES]
-            m, h, n = zip(*(stats(f"{s} at {point}", task) for s in SCALE_SINGLES))
-            ax.errorbar(hs, m, yerr=h, marker="o", color="black", capsize=3, label="single horizon")
-            mm, mh, _ = stats(f"{SCALE_MOH} at {point}", task)
-            ax.axhline(mm, color="C0", label=SCALE_MOH)
-            ax.axhspan(mm - mh, mm + mh, color="C0", alpha=0.15)
-            ax.set_ylim(0, 100)
-            ax.set_xticks(hs)
-            if i == 0:
-                ax.set_title(f"{point} ({n[0]} seeds)", fontsize=8)
-            if j == 0:
-                ax.set_ylabel(f"{task}: success %", fontsize=8)
-            if i == len(rows) - 1:
-                ax.set_xlabel("horizon H", fontsize=8)
-    axes[0, -1].legend(fontsize=6, loc="lower right")
-    fig.suptitle(f"scale study: {runs[0]['episodes_per_task']} episodes per task; bars and bands: 95 % over seeds",
-                 fontsize=8)
-    figures.save_figure(fig, path)
-
-
-def render_scale(rec: dict, cfg: dict, tasks: list[str]) -> str:
-    gate = ["| scale point | " + " | ".join(f"h={h} (%)" for h in (10, 20, 30)) + " |", "| --- " * 4 + "|"]
-    for g in rec["gate"]:
-        cells = [f"{w:.1f}" + ("" if g["half95_pct"] is None else f" ± {h:.1f}")
-                 for w, h in zip(g["weights_pct"], g["half95_pct"] or g["weights_pct"])]
-        gate.append(f"| {g['point']} | " + " | ".join(cells) + " |")
-    return (f"### Study `scale`: H = 10, 20, 30 and MoH {{10, 20, 30}} at each width and training length, fixed "
-            f"execution of {cfg['n_exec']}, seeds {cfg['seeds']} (the twice-the-steps point: the first "
-            f"{TWICE_SEEDS})\n\n{report.success_table(rec['runs'], tasks)}\n\nThe gate of MoH {{10, 20, 30}} at each "
-            "point: mean weight per horizon over the first 3 steps of its executed chunks, all tasks, ± the 95% "
-            "interval over seeds (uniform: 33.3 at steps 1-10)\n\n" + "\n".join(gate) + "\n")
-
-
 def pairs(study: str, runs: list[dict]) -> list[tuple[str, str]]:
     """The (a, b) policies whose paired difference a - b a study reports (paired.py)."""
     names = list(dict.fromkeys(r["name"] for r in runs))
@@ -443,7 +283,7 @@ def pairs(study: str, runs: list[dict]) -> list[tuple[str, str]]:
     if study == "density":
         return [(n, DENSITY[0][0]) for n, _ in DENSITY[1:]] + [(n, DENSITY[3][0]) for n, _ in DENSITY[1:] if n != DENSITY[3][0]]
     if study == "scale":
-        return scale_pairs(runs)
+        return scale.scale_pairs(runs)
     if study == "max-horizon":
         return [(MAX_HORIZON[i + 1][0], MAX_HORIZON[i][0]) for i in range(0, len(MAX_HORIZON), 2)]
     return []
@@ -452,12 +292,27 @@ def pairs(study: str, runs: list[dict]) -> list[tuple[str, str]]:
 STUDIES = {"dynamic": study_dynamic, "l1-error": study_l1_error, "thresholds": study_thresholds,
            "ate": study_ate, "regression": study_regression, "ablations": study_ablations,
            "density": study_density, "max-horizon": study_max_horizon, "gate-weights": study_gate_weights,
-           "scale": study_scale}
+           "scale": scale.study_scale}
 
-RENDER = {"dynamic": render_dynamic, "l1-error": render_l1_error, "thresholds": render_thresholds,
-          "ate": render_ate, "regression": render_regression, "ablations": render_ablations,
-          "density": render_density, "max-horizon": render_max_horizon, "gate-weights": render_gate_weights,
-          "scale": render_scale}
+def runs_table(name: str, title: str):
+    """The render function of a study whose record is its runs: a heading, then the success table.
+    `title` is formatted with the run's config and the record (e.g. "{n_exec}")."""
+    def render(rec: dict, cfg: dict, tasks: list[str]) -> str:
+        return (f"### Study `{name}`: {title.format(**cfg, **rec)}, seeds {cfg['seeds']}\n\n"
+                f"{report.success_table(rec['runs'], tasks)}\n")
+    return render
+
+
+RENDER = {"dynamic": runs_table("dynamic", "fixed prefixes against Algorithm 1 (n={dynamic_n}, m={dynamic_m})"),
+          "l1-error": render_l1_error, "thresholds": render_thresholds,
+          "ate": runs_table("ate", "adaptive temporal ensemble (alpha={alpha}, K={k}) against MoH"),
+          "regression": runs_table("regression", "one-step L1 regression policies (pi_reg), fixed execution of {n_exec}"),
+          "ablations": runs_table("ablations", "mixture and balance variants at H_max = 30, stride 3, fixed "
+                                               "execution of {n_exec}"),
+          "density": runs_table("density", "H_max = 30 with horizon stride d, fixed execution of {n_exec}"),
+          "max-horizon": runs_table("max-horizon", "10 horizon groups with H_max = 10, 30, 50 against single "
+                                                   "horizons, fixed execution of {n_exec}"),
+          "gate-weights": render_gate_weights, "scale": scale.render_scale}
 
 
 def markdown(result: dict) -> str:
@@ -485,7 +340,7 @@ NEEDS = {"dynamic": [(DENSE, None)], "l1-error": [(n, None) for n in SINGLES], "
 def needs(study: str) -> list[tuple[str, str | None]]:
     """NEEDS[study]; the scale study's from SCALE_POINTS as they are now (a test may shorten them)."""
     if study == "scale":
-        return [(n, None) for p, o in SCALE_POINTS for n in scale_policies(p, o).values()]
+        return [(n, None) for p, o in scale.SCALE_POINTS for n in scale.scale_policies(p, o).values()]
     return NEEDS[study]
 
 
@@ -501,10 +356,10 @@ def run(cfg, tasks: list[str], eval_seeds: list[int], trainer: training.Trainer,
         record: dict) -> dict:
     """`--study`: each study of cfg.study on the policies `trainer` loads or trains; writes
     results.md and results.json (under the key "studies") to cfg.out. Every needed policy that
-    has no checkpoint yet is trained first, `--jobs` at a time (`training.Trainer.pretrain`)."""
+    has no checkpoint yet is trained first, `--jobs` at a time (`training.Trainer.pipeline`)."""
     cache: dict = {}
     jobs = list(dict.fromkeys((name, seed, objective) for study in cfg.study
-                              for name, objective in needs(study) for seed in seeds_of(name, cfg.seeds)))
+                              for name, objective in needs(study) for seed in scale.seeds_of(name, cfg.seeds)))
     # the fixed-execution rollouts the studies share, evaluated in the workers as soon as each policy is trained
     after = {(name, seed): [(_fixed_rollouts, (name, seed, t, tuple(eval_seeds))) for t in tasks]
              for name, seed, objective in jobs if objective is None and any(

@@ -194,7 +194,7 @@ def test_quick_overrides_defaults_but_not_explicit_flags():
 
 
 def test_every_study_runs_in_quick_mode_and_writes_its_table(tmp_path, monkeypatch):
-    monkeypatch.setattr(tt.studies, "SCALE_POINTS", [("W=32", {}), ("W=128", {"width": 128}),
+    monkeypatch.setattr(tt.studies.scale, "SCALE_POINTS", [("W=32", {}), ("W=128", {"width": 128}),
                                                      ("W=128, 2x steps", {"width": 128, "steps_factor": 2})])
     res = tt.main(["--quick", "--study", "all", "scale", "--episodes-per-task", "2", "--out", str(tmp_path)])
     md = (tmp_path / "results.md").read_text()
