@@ -304,6 +304,9 @@ def main(argv: list[str] | None = None) -> int:
         status = [""] * len(mutants)
         for done, (i, s) in enumerate(pool.imap_unordered(_job, list(enumerate(mutants))), 1):
             status[i] = s
+            if s == "survived":
+                print(f"phase=survivor {mutants[i].file}:{mutants[i].line} {mutants[i].what}    [{mutants[i].text}]",
+                      flush=True)
             if done % 25 == 0 or done == len(mutants):
                 print(f"phase=mutate done={done}/{len(mutants)} survived={status.count('survived')} "
                       f"elapsed_s={time.perf_counter() - t0:.0f}", flush=True)
