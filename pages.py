@@ -95,11 +95,15 @@ def paste(marker: str, source: Path, root: str | Path = ROOT) -> list[Path]:
 # ---------------------------------------------------------------------------------------
 
 
-def _learning_curve() -> str:
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    import learning_curve
+def _learning_curve(part: str = "markdown"):
+    def make() -> str:
+        sys.path.insert(0, str(ROOT / "benchmarks"))
+        import learning_curve
 
-    return learning_curve.markdown(sorted(str(p) for p in (ROOT / "results/learning-curve").glob("lc-*.json")))
+        files = sorted((str(p) for p in (ROOT / "results/learning-curve").glob("lc-*.json")),
+                       key=lambda f: int(f.rsplit("-", 1)[1].split(".")[0]))
+        return getattr(learning_curve, part)(files)
+    return make
 
 
 def _committed(name: str):
@@ -108,7 +112,8 @@ def _committed(name: str):
 
 
 SOURCES = {
-    "learning-curve": _learning_curve,
+    "learning-curve": _learning_curve(),
+    "learning-curve-summary": _learning_curve("summary"),
     "coverage": _committed("coverage.md"),
 }
 """marker -> the function that makes its section's text from the committed results."""

@@ -118,6 +118,7 @@ def _run(cfg: Config, world: distributed.World, suite, identity: dict) -> dict:
     # the dense MoH) as soon as it is trained: `--jobs` workers, or every rank under torchrun --
     names = [(name, seed) for seed in cfg.seeds for name in cfg.policies]
     n_cached = sum(checkpoint_path(name, cfg, seed).exists() for name, seed in names)
+    log("checkpoints", reused=f"{n_cached}/{len(names)}", folder=cfg.ckpt_dir)  # an interrupted run goes on from here
     # fixed execution of --n-exec first, then (for the dense MoH) dynamic inference at each r and
     # fixed execution of about dynamic inference's throughput (C4b)
     order = [(name, seed, None, cfg.n_exec) for name, seed in names]

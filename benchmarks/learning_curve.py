@@ -93,7 +93,42 @@ def markdown(files: list[str]) -> str:
             + f"**{rule3} steps**.\n\n"
             + "### Each horizon from one training length to the next (points, 95% interval, average over tasks)\n\n"
             + "\n".join(consecutive)
-            + "\n\n### H=10 − H=30 at each training length (points, 95% interval)\n\n" + "\n".join(gap) + "\n")
+            + "\n\n### H=10 − H=30 at each training length (points, 95% interval)\n\n" + "\n".join(gap) + "\n\n"
+            + seed_plan(files, plateau or rule3))
+
+
+def summary(files: list[str]) -> str:
+    """The README's excerpt: the curve's table and the plateau sentence."""
+    return markdown(files).split("\n\n### Each horizon")[0] + "\n"
+
+
+def expected_half_width(d, seeds: int, episodes: int) -> float:
+    """The 95% half-width paired.py's interval would have at `seeds` seeds and `episodes` episodes,
+    on the variance components of the table d (S, E) (`paired.variance_components`)."""
+    var_u, var_v, var_w = paired.variance_components(d)
+    var = (var_u + var_w / episodes) / seeds + (var_v + var_w / seeds) / episodes
+    return paired.t_quantile(0.975, min(seeds - 1, episodes - 1)) * float(np.sqrt(var))
+
+
+def seed_plan(files: list[str], steps: int, episodes: int = 200) -> str:
+    """For the decisive runs' seed counts: the variance components of the single horizons'
+    paired differences on the average over tasks at `steps`, the half-width they predict at 10
+    and 20 seeds, and the seeds a half-width of delta/2 would take (with the 95% range of the
+    seed variance: paired.plan_range)."""
+    _, runs, tasks = load_curve(files)
+    lines = ["| difference (average over tasks) | seed, episode, interaction (points²) | half-width at 10 / 20 seeds "
+             f"× {episodes} episodes | seeds for ±{100 * paired.MARGIN / 2:.0f} point (95 % range) |",
+             "| --- | --- | --- | --- |"]
+    for a, b in (("H=10", "H=30"), ("H=10", "H=20"), ("H=20", "H=30")):
+        (_, oa), (_, ob) = (paired.outcomes(runs, f"{n} @{steps}", tasks) for n in (a, b))
+        d = (oa - ob).mean(axis=2)
+        comps = ", ".join(f"{1e4 * v:.1f}" for v in paired.variance_components(d))
+        halves = " / ".join(f"{100 * expected_half_width(d, s, episodes):.1f}" for s in (10, 20))
+        say = lambda plan: "over 100" if plan is None else str(plan[0])  # noqa: E731
+        low, mid, high = paired.plan_range(oa, ob, paired.MARGIN / 2, episode_factors=(episodes / d.shape[1],))
+        lines.append(f"| {a} − {b} | {comps} | {halves} | {say(mid)} ({say(low)} to {say(high)}) |")
+    return (f"### The variance of a paired difference at {steps} steps, for the decisive runs' seed counts\n\n"
+            + "\n".join(lines) + "\n")
 
 
 def figure(files: list[str], path: str) -> None:
