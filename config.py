@@ -163,7 +163,7 @@ class Config:
 
 QUICK = dict(demos_per_task=3, episodes_per_task=3, width=16, depth=1, heads=2, train_steps=12,
              batch_size=16, warmup_steps=2, dynamic_r=[1.0, 1.4], film_every=12)
-PRESETS = {"plateau": dict(train_steps=12_000)}  # docs/benchmark.md, decision 4
+PRESETS = {"plateau": dict(train_steps=24_000)}  # docs/benchmark.md, decision 4 (the largest compute measured)
 
 
 def parse_config(argv: list[str] | None = None, description: str = "") -> Config:

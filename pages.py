@@ -115,6 +115,10 @@ SOURCES = {
     "learning-curve": _learning_curve(),
     "learning-curve-summary": _learning_curve("summary"),
     "coverage": _committed("coverage.md"),
+    "bench": _committed("perf/bench_moh-1.md"),
+    "bench2": _committed("perf/bench_moh-2.md"),
+    "levers": _committed("perf/latency_levers.md"),
+    "training-levers": _committed("perf/training_levers.md"),
 }
 """marker -> the function that makes its section's text from the committed results."""
 

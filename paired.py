@@ -17,10 +17,10 @@ s_u^2 / S + s_v^2 / E + 2 s_w^2 / (S E): it counts the interaction twice, so it 
 side. The 95% interval is d.. +- t * sqrt(Var) with Student's t at S - 1 degrees of freedom (the
 seed term's own; E - 1 if that is fewer). A Welch-Satterthwaite df, which this module used before,
 rests on the seed term's 2 df at three seeds and is itself random: seeds that happen to agree give
-a small variance *and* a large df, and simulated coverage fell to 0.90-0.95. With S - 1 df the
-interval keeps at least 95% in every crossed design simulated (seed-, episode- and
-interaction-dominated; Gaussian and logistic-binary outcomes; S = 3, 5, 20:
-`benchmarks/coverage.py`, docs/decisions.md), at a price where the episodes dominate: at 3 seeds
+a small variance *and* a large df, and simulated coverage fell to 0.93 (binary, 3 seeds). With
+S - 1 df the interval keeps 95% (to within the simulation's noise) in every crossed design
+simulated (seed-, episode- and interaction-dominated; Gaussian and logistic-binary outcomes;
+S = 3, 5, 20: `benchmarks/coverage.py`, docs/decisions.md), at a price where the episodes dominate: at 3 seeds
 the interval is up to t(2) / 1.97 = 2.2 times as wide as it needs to be, at 10 seeds 1.15, at 20
 seeds 1.06. With one training seed the seed term cannot be estimated and is left out: the interval
 then covers only the episodes, at E - 1 df (say so wherever it is shown). For the average over

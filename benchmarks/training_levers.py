@@ -7,20 +7,28 @@ interquartile range:
 
 - the phases of one step of `training.train_policy` (the minibatch draw, the loss, backward,
   the gradient clip and AdamW) for H = 30, MoH {10, 20, 30} and MoH {3, ..., 30};
-- a compiled step: `torch.compile` of the policy's loss (forward and backward graphs), against eager;
+- a compiled step: `torch.compile` of the policy's loss (forward and backward graphs), against eager,
+  each policy in a process of its own (the compiler has crashed here: that is reported as a row);
 - batch size against steps: the time of a step at batch 128 and 256 against 64.
 
-    python benchmarks/training_levers.py           # about two minutes; compiling takes most of it
+    python benchmarks/training_levers.py           # about five minutes; compiling takes most of it
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
-import torch
+# a fresh compile cache, so that a compile here is never a stale cache's (before torch is imported)
+_CACHE = tempfile.TemporaryDirectory(prefix="inductor-")
+os.environ["TORCHINDUCTOR_CACHE_DIR"] = _CACHE.name
+
+import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -64,12 +72,28 @@ def step_parts(horizons, batch: int = 64, compiled: bool = False):
     return {"draw": draw, "draw+forward": forward, "draw+forward+backward": backward, "step": step}
 
 
+def compiled_row(name: str, rounds: int, inner: int) -> str:
+    """One row: a compiled step against an eager one of the same policy, interleaved."""
+    hs = POLICIES[name]
+    eager, compiled = step_parts(hs)["step"], step_parts(hs, compiled=True)["step"]
+    t0 = time.perf_counter()
+    compiled()
+    compile_s = time.perf_counter() - t0
+    times = interleaved_ms({"eager": eager, "compiled": compiled}, rounds, inner)
+    med, iqr = median_iqr([c / e for c, e in zip(times["compiled"], times["eager"])])
+    return f"| {name} | {med:.2f} [{iqr:.2f}] | {compile_s:.0f} |"
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--rounds", type=int, default=15)
     parser.add_argument("--inner", type=int, default=10, help="steps per timed call")
+    parser.add_argument("--compiled-only", default="", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
+    if args.compiled_only:
+        print(compiled_row(args.compiled_only, args.rounds, args.inner))
+        return
     print(f"torch {torch.__version__}, 1 thread; medians of {args.rounds} interleaved rounds of {args.inner} steps")
 
     print("\n| policy | draw | forward | backward | clip + AdamW | step (ms) |\n| --- | --- | --- | --- | --- | --- |")
@@ -81,16 +105,11 @@ def main(argv: list[str] | None = None) -> None:
         print(f"| {name} | " + " | ".join(f"{c:.2f}" for c in cells) + " |", flush=True)
 
     print("\n| policy | compiled / eager step (median [IQR]) | compile time (s) |\n| --- | --- | --- |")
-    for name, hs in POLICIES.items():
-        eager = step_parts(hs)["step"]
-        compiled = step_parts(hs, compiled=True)["step"]
-        t0 = time.perf_counter()
-        compiled()
-        compile_s = time.perf_counter() - t0
-        times = interleaved_ms({"eager": eager, "compiled": compiled}, args.rounds, args.inner)
-        ratios = [c / e for c, e in zip(times["compiled"], times["eager"])]
-        med, iqr = median_iqr(ratios)
-        print(f"| {name} | {med:.2f} [{iqr:.2f}] | {compile_s:.0f} |", flush=True)
+    for name in POLICIES:  # each in a process of its own: a crash in the compiler is a result, not the end
+        proc = subprocess.run([sys.executable, __file__, "--compiled-only", name, "--rounds", str(args.rounds),
+                               "--inner", str(args.inner)], capture_output=True, text=True)
+        row = proc.stdout.strip().splitlines()[-1:] if proc.returncode == 0 else []
+        print(row[0] if row else f"| {name} | the compiled step crashed (exit {proc.returncode}) | — |", flush=True)
 
     print("\n| policy | batch 128 / 64 | batch 256 / 64 |\n| --- | --- | --- |")
     for name, hs in POLICIES.items():
