@@ -56,6 +56,8 @@ class Config:
     """Attention heads."""
     context_tokens: int = 2
     """Tokens the observation is encoded into."""
+    flow_steps: int = 10
+    """S, the Euler steps of a flow policy's prediction (the paper's 10)."""
     train_steps: int = 2000
     """Optimizer steps per policy."""
     batch_size: int = 64
@@ -104,7 +106,7 @@ class Config:
     def __post_init__(self):
         check_at_least(self, {"episodes_per_task": 2})  # a paired difference needs two episodes
         check_at_least(self, {name: 1 for name in ("demos_per_task", "width", "depth", "heads",
-                                                    "context_tokens", "train_steps", "batch_size", "n_exec",
+                                                    "context_tokens", "flow_steps", "train_steps", "batch_size", "n_exec",
                                                     "dynamic_n", "dynamic_m", "threads", "jobs", "film_every")})
         check_at_least(self, {"eval_seed": 0, "warmup_steps": 0, "weight_decay": 0})
         check_at_least(self, {"lr": 0, "min_lr": 0, "grad_clip": 0}, strictly=True)
@@ -161,7 +163,7 @@ class Config:
         return list(dict.fromkeys(n for s in self.study for n, _ in studies.needs(s)))
 
 
-QUICK = dict(demos_per_task=3, episodes_per_task=3, width=16, depth=1, heads=2, train_steps=12,
+QUICK = dict(demos_per_task=3, episodes_per_task=3, width=16, depth=1, heads=2, flow_steps=2, train_steps=12,
              batch_size=16, warmup_steps=2, dynamic_r=[1.0, 1.4], film_every=12)
 PRESETS = {"plateau": dict(train_steps=24_000)}  # docs/benchmark.md, decision 4 (the largest compute measured)
 

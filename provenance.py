@@ -35,10 +35,10 @@ GROUPS = {
     "episodes": ("config.eval_seed", "config.episodes_per_task"),
     "protocol": ("config.n_exec", "config.dynamic_r", "config.dynamic_n", "config.dynamic_m"),
     "training": ("config.objective", "config.quick", "config.demos_per_task", "config.width", "config.depth",
-                 "config.heads", "config.context_tokens", "config.train_steps", "config.batch_size", "config.lr",
-                 "config.min_lr", "config.warmup_steps", "config.weight_decay", "config.grad_clip",
-                 "config.balance_stats", "config.threads", "config.representation", "config.per_index_norm",
-                 "provenance.world_size"),
+                 "config.heads", "config.context_tokens", "config.flow_steps", "config.train_steps",
+                 "config.batch_size", "config.lr", "config.min_lr", "config.warmup_steps", "config.weight_decay",
+                 "config.grad_clip", "config.balance_stats", "config.threads", "config.representation",
+                 "config.per_index_norm", "provenance.world_size"),
     "code": ("provenance.fingerprint",),
     "seeds": ("config.seeds",),
 }
@@ -133,10 +133,16 @@ def load(path: str | Path, kind: str | None = None) -> dict:
     return result
 
 
+# Fields added to results after some were committed, at the value those were run with.
+ADDED_LATER = {"config.flow_steps": 10}
+
+
 def field(result: dict, path: str, label: str = "results"):
     value = result
     for part in path.split("."):
         if not isinstance(value, dict) or part not in value:
+            if path in ADDED_LATER:
+                return ADDED_LATER[path]
             raise ValueError(f"{path}: {label} does not record it (written by an older version? rerun it)")
         value = value[part]
     return value

@@ -46,7 +46,7 @@ import scale
 import toy_env
 import training
 from moh import horizons_from_stride
-from rollout import NormalizedPolicy, Rollouts, evaluate, run_record
+from rollout import NormalizedPolicy, evaluate, run_record
 
 DENSE = "MoH{3..30}"
 SINGLES = ("H=10", "H=20", "H=30")
@@ -347,9 +347,10 @@ def needs(study: str) -> list[tuple[str, str | None]]:
 SHARE_FIXED = ("dynamic", "ate", "ablations", "density", "max-horizon", "gate-weights", "scale")  # use ctx.fixed
 
 
-def _fixed_rollouts(trainer: training.Trainer, name: str, seed: int, task: str, eval_seeds: tuple) -> Rollouts:
-    """What StudyContext.fixed evaluates, in a worker: one task of a trained policy, fixed execution."""
-    return evaluate(trainer.normalized(name, seed), task, list(eval_seeds), n_exec=trainer.cfg.n_exec, noise_seed=seed)
+def _fixed_rollouts(trainer: training.Trainer, name: str, seed: int, tasks: tuple, eval_seeds: tuple) -> dict:
+    """What StudyContext.fixed evaluates, in a worker: a trained policy on every task, fixed execution."""
+    policy = trainer.normalized(name, seed)
+    return {t: evaluate(policy, t, list(eval_seeds), n_exec=trainer.cfg.n_exec, noise_seed=seed) for t in tasks}
 
 
 def run(cfg, tasks: list[str], eval_seeds: list[int], trainer: training.Trainer, t_start: float,
@@ -361,13 +362,11 @@ def run(cfg, tasks: list[str], eval_seeds: list[int], trainer: training.Trainer,
     jobs = list(dict.fromkeys((name, seed, objective) for study in cfg.study
                               for name, objective in needs(study) for seed in scale.seeds_of(name, cfg.seeds)))
     # the fixed-execution rollouts the studies share, evaluated in the workers as soon as each policy is trained
-    after = {(name, seed): [(_fixed_rollouts, (name, seed, t, tuple(eval_seeds))) for t in tasks]
+    after = {(name, seed): [(_fixed_rollouts, (name, seed, tuple(tasks), tuple(eval_seeds)))]
              for name, seed, objective in jobs if objective is None and any(
                  name in dict(needs(s)) for s in cfg.study if s in SHARE_FIXED)}
     _, done, _ = trainer.pipeline(jobs, after)
-    fixed = {}
-    for (name, seed, task, _), rollouts in done.items():
-        fixed.setdefault((name, seed), {})[task] = rollouts
+    fixed = {(name, seed): rollouts for (name, seed, _, _), rollouts in done.items()}
 
     def policy(name: str, seed: int, objective: str | None = None) -> NormalizedPolicy:
         if (name, seed, objective) not in cache:
@@ -376,7 +375,7 @@ def run(cfg, tasks: list[str], eval_seeds: list[int], trainer: training.Trainer,
 
     with report.ResultSet(cfg.out) as files:  # every file of the set replaced together at the end
         ctx = StudyContext(cfg, tasks, eval_seeds, policy, lambda seed: trainer.data(seed).demos, files.path,
-                           {key: {t: rollouts[t] for t in tasks} for key, rollouts in fixed.items()})
+                           fixed)
         records = {}
         for name in cfg.study:
             t0 = time.perf_counter()

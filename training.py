@@ -211,7 +211,7 @@ class Trainer:
         cfg = for_objective(self.cfg, objective, spec)
         pcfg = PolicyConfig(obs_dim=self.suite.obs_dim, act_dim=self.suite.act_dim, objective=cfg.objective,
                             width=cfg.width, depth=cfg.depth, heads=cfg.heads, context_tokens=cfg.context_tokens,
-                            **{k: v for k, v in spec.items() if k not in RUN_OVERRIDES})
+                            flow_steps=cfg.flow_steps, **{k: v for k, v in spec.items() if k not in RUN_OVERRIDES})
         key = {**train_key(pcfg, cfg, seed, self.world.size), **self.suite.key()}
         path = checkpoint_path(name, cfg, seed)
         data = self.data(seed)

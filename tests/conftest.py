@@ -24,21 +24,19 @@ torch.set_num_threads(1)  # as train_toy.py: one thread per process keeps a busy
 
 @pytest.fixture(scope="session")
 def quick_runs(tmp_path_factory):
-    """Output folders of four quick runs: "cli", `python train_toy.py --quick` in a subprocess (two
-    worker processes, into a folder that holds what killed writes leave behind); "both", seeds 0
-    and 1 in this process with one job; "zero" and "one", each seed alone, loading both's
-    checkpoints."""
+    """Output folders of two quick runs: "both", `python train_toy.py --quick --seeds 0 1` in a
+    subprocess (two worker processes, into a folder that holds what killed writes leave behind),
+    and "one", seed 1 alone in this process with one job, trained from scratch."""
     import train_toy as tt
 
     root = tmp_path_factory.mktemp("quick")
-    cli = root / "cli"
-    (cli / "checkpoints").mkdir(parents=True)
-    for stray in (cli / ".results.json.abc123.tmp", cli / "checkpoints" / ".flow-H10-seed0.pt.xyz.tmp"):
+    both = root / "both"
+    (both / "checkpoints").mkdir(parents=True)
+    for stray in (both / ".results.json.abc123.tmp", both / "checkpoints" / ".flow-H10-seed0.pt.xyz.tmp"):
         stray.write_bytes(b"")
-    proc = subprocess.run([sys.executable, "train_toy.py", "--quick", "--out", str(cli)], cwd=Path(__file__).parents[1],
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run([sys.executable, "train_toy.py", "--quick", "--seeds", "0", "1", "--out", str(both)],
+                          cwd=Path(__file__).parents[1], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    (cli / "stdout.txt").write_text(proc.stdout)
-    for name, seeds in (("both", ["0", "1"]), ("zero", ["0"]), ("one", ["1"])):
-        tt.main(["--quick", "--jobs", "1", "--seeds", *seeds, "--ckpt-dir", str(root / "ckpt"), "--out", str(root / name)])
-    return {name: root / name for name in ("cli", "both", "zero", "one")}
+    (both / "stdout.txt").write_text(proc.stdout)
+    tt.main(["--quick", "--jobs", "1", "--seeds", "1", "--out", str(root / "one")])
+    return {name: root / name for name in ("both", "one")}

@@ -28,8 +28,15 @@ QUICK = ["--quick", "--jobs", "1"]
 
 @pytest.fixture(scope="module")
 def runs(quick_runs):
-    """The results.json of the session's quick runs on seeds 0 and 1 together, and on each alone."""
-    return {name: quick_runs[name] / "results.json" for name in ("both", "zero", "one")}
+    """The results.json of the session's quick runs: seeds 0 and 1 together ("both"), seed 1 alone
+    ("one"), and "zero", both's seed-0 half written as its own file (what a run of seed 0 alone
+    writes, as the workers test shows for seed 1)."""
+    both = json.loads((quick_runs["both"] / "results.json").read_text())
+    zero = quick_runs["both"].parent / "zero.json"
+    if not zero.exists():
+        zero.write_text(json.dumps({**both, "config": {**both["config"], "seeds": [0]},
+                                    "runs": [r for r in both["runs"] if r["seed"] == 0]}))
+    return {"both": quick_runs["both"] / "results.json", "zero": zero, "one": quick_runs["one"] / "results.json"}
 
 
 def cli(*args):
@@ -264,9 +271,9 @@ def test_pasting_refuses_a_symlinked_page(site):
 
 def test_a_rerun_into_a_used_folder_leaves_no_file_of_the_earlier_run(runs, tmp_path):
     out = tmp_path / "run"
-    shutil.copytree(runs["zero"].parent, out)
+    shutil.copytree(runs["one"].parent, out)
     assert (out / "claims.md").exists() and (out / "fig_dynamic.png").exists()
-    tt.main([*QUICK, "--policies", "H=10", "H=20", "--ckpt-dir", str(runs["zero"].parents[1] / "ckpt"),
+    tt.main([*QUICK, "--policies", "H=10", "H=20", "--seeds", "1", "--ckpt-dir", str(out / "checkpoints"),
              "--out", str(out)])
     assert not (out / "claims.md").exists() and not (out / "fig_dynamic.png").exists()
     assert not (out / "fig_gate_weights.png").exists() and (out / "results.md").exists()

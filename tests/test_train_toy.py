@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def quick_run(quick_runs):
-    return quick_runs["cli"], (quick_runs["cli"] / "stdout.txt").read_text()
+    return quick_runs["both"], (quick_runs["both"] / "stdout.txt").read_text()
 
 
 def test_quick_run_writes_results_matching_the_schema(quick_run):
@@ -46,7 +46,7 @@ def test_quick_run_writes_results_matching_the_schema(quick_run):
             assert r["r"] is None and r["throughput"] == r["n_exec"]
         else:
             assert r["r"] > 0 and r["horizons"] == list(range(3, 31, 3)) and 5 <= r["throughput"] <= 30
-    assert sum(r["execution"] == "dynamic" for r in res["runs"]) == len(res["config"]["dynamic_r"])
+    assert sum(r["execution"] == "dynamic" for r in res["runs"]) == len(res["config"]["dynamic_r"]) * 2  # two seeds
     for r in res["runs"]:  # per-episode outcomes, in episode-seed order, that give the rates back
         assert set(r["outcomes"]) == set(toy_env.TASKS)
         for task, outcomes in r["outcomes"].items():
@@ -59,25 +59,33 @@ def test_quick_run_writes_results_matching_the_schema(quick_run):
     assert {c["task"] for c in res["comparisons"]} == {*toy_env.TASKS, "average"}
     for c in res["comparisons"]:
         assert set(c) == {"a", "b", "task", "diff", "ci95", "seeds", "episodes_per_task"}
-        assert -1 <= c["ci95"][0] <= c["diff"] <= c["ci95"][1] <= 1 and c["seeds"] == 1
+        assert -1 <= c["ci95"][0] <= c["diff"] <= c["ci95"][1] <= 1 and c["seeds"] == 2
     assert {"demonstrations", "training", "evaluation", "figures"} <= set(res["phase_seconds"])
     claims = (out / "claims.md").read_text()
     assert all(f"| {c} |" in claims for c in ("C1a", "C1b", "C2", "C3", "C4", "C5", "C6", "C7", "C8"))
     for name in ("results.md", "fig_horizons.png", "fig_dynamic.png", "fig_gate_weights.png", "fig_tasks.png",
                  "rollouts.gif"):
         assert (out / name).stat().st_size > 0, name
-    assert len(list((out / "checkpoints").glob("*.pt"))) == 5
+    assert len(list((out / "checkpoints").glob("*.pt"))) == 10
     assert not list(out.rglob("*.tmp")), "no temporary file may be left behind"
     assert stdout.startswith("config {") and "| policy |" in stdout and "scripted expert" in stdout
 
 
-def test_workers_one_process_and_reused_checkpoints_give_identical_results(quick_runs):
-    """The subprocess run trained in 2 workers; "zero" loaded checkpoints that a one-process,
-    two-seed run trained: the same numbers, outcome for outcome."""
-    cli, zero = (json.loads((quick_runs[k] / "results.json").read_text()) for k in ("cli", "zero"))
-    assert zero["checkpoints_reused"] == 5 and zero["policies_trained"] == 0 and cli["policies_trained"] == 5
-    assert zero["runs"] == cli["runs"] and zero["expert_success"] == cli["expert_success"]
-    assert zero["comparisons"] == cli["comparisons"]
+def test_workers_and_one_process_give_identical_results(quick_runs):
+    """"both" trained and evaluated seeds 0 and 1 in 2 worker processes; "one" trained seed 1 alone
+    in one process: the same numbers, outcome for outcome (so a seed's results do not depend on
+    the other seeds of its run either)."""
+    both, one = (json.loads((quick_runs[k] / "results.json").read_text()) for k in ("both", "one"))
+    assert one["policies_trained"] == 5 and one["runs"] == [r for r in both["runs"] if r["seed"] == 1]
+    assert one["expert_success"] == both["expert_success"]
+
+
+def test_a_rerun_that_loads_checkpoints_reproduces_their_numbers(quick_runs, tmp_path, capsys):
+    both = json.loads((quick_runs["both"] / "results.json").read_text())
+    again = tt.main(["--quick", "--jobs", "1", "--policies", "H=10", "H=20", "--ckpt-dir",
+                     str(quick_runs["both"] / "checkpoints"), "--out", str(tmp_path)])
+    assert "phase=train " not in capsys.readouterr().out and again["checkpoints_reused"] == 2
+    assert again["runs"] == [r for r in both["runs"] if r["seed"] == 0 and r["name"] in ("H=10", "H=20")]
 
 
 def tiny_setup(seed=0):
