@@ -119,6 +119,7 @@ SOURCES = {
     "bench2": _committed("perf/bench_moh-2.md"),
     "levers": _committed("perf/latency_levers.md"),
     "training-levers": _committed("perf/training_levers.md"),
+    "timings": _committed("perf/timings.md"),
 }
 """marker -> the function that makes its section's text from the committed results."""
 
