@@ -106,6 +106,24 @@ def _learning_curve(part: str = "markdown"):
     return make
 
 
+def _decisive(part: str):
+    """The decisive runs' batches in results/decisive/, merged over their training seeds as
+    `python ledger.py seeds` merges them: the Claims table ("claims") or the run's tables."""
+    def make() -> str:
+        import claims
+        import ledger
+        import provenance
+        import report
+
+        files = sorted((ROOT / "results/decisive").glob("s*.json"), key=lambda p: int(p.stem[1:].split("-")[0]))
+        if not files:
+            raise ValueError("results/decisive/: holds no batch yet")
+        results = [(str(f.relative_to(ROOT)), provenance.load(f, "runs")) for f in files]
+        merged = results[0][1] if len(results) == 1 else ledger.merge_seeds(results)
+        return claims.claims_markdown(merged) if part == "claims" else report.default_run_markdown(merged)
+    return make
+
+
 def _committed(name: str):
     """A table a benchmark printed, committed as it printed it."""
     return lambda: (ROOT / "results" / name).read_text().strip()
@@ -120,6 +138,8 @@ SOURCES = {
     "levers": _committed("perf/latency_levers.md"),
     "training-levers": _committed("perf/training_levers.md"),
     "timings": _committed("perf/timings.md"),
+    "decisive-claims": _decisive("claims"),
+    "decisive": _decisive("tables"),
 }
 """marker -> the function that makes its section's text from the committed results."""
 
