@@ -124,6 +124,23 @@ def _decisive(part: str):
     return make
 
 
+def _default_output() -> str:
+    """What the default run printed (results/default/, kept by benchmarks/timings.py): the first
+    line of each phase, then its first table."""
+    printed = (ROOT / "results/default/stdout.txt").read_text().splitlines()
+    seen, picked = set(), []
+    for line in printed:
+        phase = line.split(" ", 1)[0]
+        if line.startswith("config "):
+            picked.append(line[:96] + " ...")
+        elif phase.startswith("phase=") and phase not in seen:
+            seen.add(phase)
+            picked.append(line if len(line) <= 120 else line[:116] + " ...")
+    md = (ROOT / "results/default/results.md").read_text()
+    first = md[md.index("### "):].split("\n### ", 1)[0].strip()
+    return "```\n" + "\n".join(picked) + "\n```\n\n" + first
+
+
 def _committed(name: str):
     """A table a benchmark printed, committed as it printed it."""
     return lambda: (ROOT / "results" / name).read_text().strip()
@@ -140,6 +157,7 @@ SOURCES = {
     "timings": _committed("perf/timings.md"),
     "decisive-claims": _decisive("claims"),
     "decisive": _decisive("tables"),
+    "default-output": _default_output,
 }
 """marker -> the function that makes its section's text from the committed results."""
 

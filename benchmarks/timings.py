@@ -7,11 +7,15 @@ machine; it takes about as long as the commands (the default run dominates).
 
     python benchmarks/timings.py                  # --quick, the test suite, the default run
     python benchmarks/timings.py --skip-default   # without the default run
+
+The default run's results.json and results.md, and what it printed, are kept in
+results/default/ (the README quotes its output from there).
 """
 
 from __future__ import annotations
 
 import argparse
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -21,15 +25,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def timed(cmd: list[str], cwd: Path) -> tuple[float, str]:
-    """(wall seconds, the last line of its output) of a command that must succeed."""
+def timed(cmd: list[str], cwd: Path) -> tuple[float, str, str]:
+    """(wall seconds, the last line of its output, the whole output) of a command that must succeed."""
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
     seconds = time.perf_counter() - t0
     if proc.returncode != 0:
         raise SystemExit(f"error: {' '.join(cmd)} failed ({proc.returncode}): {(proc.stderr or proc.stdout)[-500:]}")
     lines = [ln for ln in proc.stdout.strip().splitlines() if ln.strip()]
-    return seconds, lines[-1] if lines else ""
+    return seconds, lines[-1] if lines else "", proc.stdout
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -42,11 +46,16 @@ def main(argv: list[str] | None = None) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         clone = Path(tmp) / "clone"
         subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
-        rows = [("python train_toy.py --quick", *timed([python, "train_toy.py", "--quick", "--out", "runs/q"], clone)),
-                ("python -m pytest", *timed([python, "-m", "pytest"], clone))]
+        rows = [("python train_toy.py --quick", *timed([python, "train_toy.py", "--quick", "--out", "runs/q"], clone)[:2]),
+                ("python -m pytest", *timed([python, "-m", "pytest"], clone)[:2])]
         if not args.skip_default:
-            seconds, _ = timed([python, "train_toy.py", "--out", "runs/default"], clone)
+            seconds, _, printed = timed([python, "train_toy.py", "--out", "runs/default"], clone)
             rows.append(("python train_toy.py", seconds, "(five policies trained from scratch)"))
+            keep = ROOT / "results/default"
+            keep.mkdir(parents=True, exist_ok=True)
+            for name in ("results.json", "results.md"):
+                shutil.copy(clone / "runs/default" / name, keep / name)
+            (keep / "stdout.txt").write_text(printed.replace(str(clone), "."))
     print(f"| command (fresh clone of {commit}, 2 cores, nothing else running) | wall time | its last line |\n"
           "| --- | --- | --- |")
     for cmd, seconds, last in rows:
