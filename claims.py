@@ -128,10 +128,10 @@ def evidence_needed(runs: list[dict], tasks: list[str], row: dict, half_width: f
         a, b = a[..., tasks.index(row["task"])], b[..., tasks.index(row["task"])]
     if not (a - b).any():
         return "no difference observed on any episode: cannot be sized"
-    say = lambda plan: ("over 100" if plan is None else  # noqa: E731
-                        f"{plan[0]}" + ("" if plan[1] == a.shape[1] else f" × {plan[1]} episodes"))
+    say = lambda plan: ("over 100 seeds" if plan is None else  # noqa: E731
+                        f"{plan[0]} seeds" + ("" if plan[1] == a.shape[1] else f" × {plan[1]} episodes"))
     low, mid, high = paired.plan_range(a, b, half_width)
-    return f"{say(mid)} seeds (95 % range of the seed variance: {say(low)} to {say(high)})"
+    return f"{say(mid)} (95 % range of the seed variance: {say(low)} to {say(high)})"
 
 
 def _pts(c: dict) -> str:

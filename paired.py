@@ -218,15 +218,18 @@ def plan_for_half_width(a, b, target: float = 0.02, max_seeds: int = 100, episod
     The variance components come from this run (`variance_components`, S >= 2 seeds); at S'
     seeds and E' episodes the estimator of this module then has the seed part
     (sigma_u^2 + sigma_w^2 / E') / S' and the episode part (sigma_v^2 + sigma_w^2 / S') / E', at
-    S' - 1 df. `seed_scale` multiplies sigma_u^2, for `plan_range`. None if no plan up to
-    max_seeds and 8 times the episodes reaches the target."""
+    S' - 1 df. `seed_scale` multiplies the seeds' mean square before sigma_u^2 is taken from it
+    (for `plan_range`: that mean square, not sigma_u^2, is what has S - 1 df). None if no plan up
+    to max_seeds and 8 times the episodes reaches the target."""
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     d = a - b if a.ndim == 2 else (a - b).mean(axis=2)
     S, E = d.shape
     if S < 2:
         raise ValueError(f"a: expected outcomes of at least 2 training seeds to size the seed term, got {S}")
     var_u, var_v, ms_w = variance_components(d)
-    var_u *= seed_scale
+    if seed_scale != 1.0:  # the seeds' mean square estimates sigma_w^2 + E sigma_u^2 >= sigma_w^2: an upper end
+        ms_seeds = E * d.mean(axis=1).var(ddof=1)  # starts from at least the residual's (seeds that agree exactly)
+        var_u = max(0.0, (seed_scale * (max(ms_seeds, ms_w) if seed_scale > 1 else ms_seeds) - ms_w) / E)
     for factor in episode_factors:
         E2 = E * factor
         for S2 in range(2, max_seeds + 1):
@@ -238,8 +241,9 @@ def plan_for_half_width(a, b, target: float = 0.02, max_seeds: int = 100, episod
 
 def plan_range(a, b, target: float = 0.02, **kwargs) -> tuple[tuple[int, int] | None, ...]:
     """`plan_for_half_width` at the seed variance's estimate and at the ends of its 95% interval
-    (chi-square with S - 1 df): how soft the plan is. With 3 seeds that interval runs from 0.27 to
-    39 times the estimate, so the plan is a rough guide, not a promise. (low, estimate, high)."""
+    (the seeds' mean square at chi-square with S - 1 df): how soft the plan is. With 3 seeds that
+    mean square's interval runs from 0.27 to 39 times the estimate, so the plan is a rough guide,
+    not a promise; a seed variance estimated at 0 still gets an upper end. (low, estimate, high)."""
     S = np.asarray(a).shape[0]
     factors = ((S - 1) / chi2_quantile(0.975, S - 1), 1.0, (S - 1) / chi2_quantile(0.025, S - 1))
     return tuple(plan_for_half_width(a, b, target, seed_scale=f, **kwargs) for f in factors)

@@ -146,6 +146,19 @@ def test_chi2_quantile_matches_the_tables_and_a_plan_says_how_soft_it_is():
     assert low[0] <= mid[0] and (high is None or high[0] >= mid[0]), "the seed variance's 95 % range brackets the plan"
 
 
+def test_a_seed_variance_estimated_at_zero_still_has_an_upper_end_to_its_plan():
+    # three seeds of the same coin: the seeds' mean square falls below the residual one, so the
+    # seed variance is estimated at 0; its 95 % range is that mean square's, which is not 0
+    a = (np.random.default_rng(0).random((3, 400)) < 0.5).astype(float)
+    assert paired.variance_components(a)[0] == 0.0
+    low, mid, high = paired.plan_range(a, np.zeros_like(a), target=0.05)
+    assert low == mid and (high is None or high[0] > mid[0])
+    # two seeds whose mean differences agree exactly: the seeds' mean square is 0, its range still is not
+    same = np.stack([a[0], np.roll(a[0], 1)])
+    low, mid, high = paired.plan_range(same, np.zeros_like(same), target=0.05)
+    assert high is None or high[0] > mid[0]
+
+
 @pytest.mark.parametrize("a, b, message", [(np.ones((2, 3)), np.ones((2, 4)), "same shape"),
                                            (np.ones((2, 1)), np.ones((2, 1)), "episodes >= 2"),
                                            (np.full((1, 3), np.nan), np.ones((1, 3)), "finite")])
