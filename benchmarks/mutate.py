@@ -71,7 +71,27 @@ REPORTED = [
 
 # Survivors that cannot change any result, keyed by (file, the original line stripped, the
 # mutation's description), with the reason. Anything else that survives is a hole in the spec.
-EQUIVALENT: dict[tuple[str, str, str], str] = {}
+_KEEP = "keep = (n_act > 1) & (steps.sum(dim=1) > 0)  # I: intervals with |H_i| > 1 (and a step)"
+_SPEED = ("only chooses which of the two execution paths runs, or whether the padded context is built once "
+          "or per Euler step; the paths agree to float rounding (tests/test_policy.py pins that), so it changes "
+          "the time, not a result")
+_NO_GRAD = "a tensor that takes no gradient (drawn noise, times or fixed weights): detaching it changes nothing"
+EQUIVALENT: dict[tuple[str, str, str], str] = {
+    ("moh.py", _KEEP, "value detached from the graph"): "a boolean mask: it has no gradient to detach",
+    ("moh.py", _KEEP, ".sum( -> .mean("): "the entries are >= 0, so their sum is > 0 exactly when their mean is",
+    ("moh.py", "return alpha.sum() * 0.0", ".sum( -> .mean("):
+        "both are exactly 0 with a graph to alpha (alpha is checked finite)",
+    ("flow.py", "return torch.cat([angle.sin(), angle.cos()], dim=-1)", "drop '-'"):
+        "angle is always (B, dim/2), where dim 1 is the last dim",
+    ("policy.py", "noise = torch.randn(actions.shape, generator=generator).to(actions)",
+     "value detached from the graph"): _NO_GRAD,
+    ("policy.py", "tau = sample_tau(B, generator).to(actions)", "value detached from the graph"): _NO_GRAD,
+    ("policy.py", "step_w = self.step_weights.to(actions)", "value detached from the graph"): _NO_GRAD,
+    ("policy.py", "execution = execution or self.execution_for(tokens.shape[0])", "0 -> 1"): _SPEED,
+    ("policy.py", "execution = execution or self.execution_for(B)", "or -> and"): _SPEED,
+    ("policy.py", 'padded = self.padded_context(kvs) if execution == "padded" else None  # once, not per Euler step',
+     "== -> !="): _SPEED,
+}
 
 
 @dataclass

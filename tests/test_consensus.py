@@ -177,3 +177,40 @@ def test_known_answer_disagreement_is_the_gate_weighted_l1_distance_alg_1_line_5
 def test_known_answer_consensus_length_alg_1_lines_7_to_14(d, expected):
     hs = (2, 4, 6)  # |H_k| = 3, 3, 2, 2, 1, 1 for k = 1 .. 6
     assert consensus_length(torch.tensor([d]), hs, n=2, m=2, r=1.5).item() == expected
+
+
+# -- what mutation testing found the suite let through (benchmarks/mutate.py, docs/mutation.md) --
+
+
+def test_whatever_a_padded_slot_holds_never_reaches_the_disagreement():
+    hs = (1, 2)
+    alpha = gate_softmax(torch.zeros(1, 2, 2), hs)  # step 0: (1/2, 1/2); step 1: h=2 alone
+    per_h = torch.tensor([[[[1.0], [float("nan")]], [[3.0], [5.0]]]])  # h=1's step 1 is padding
+    fused = fuse(per_h, alpha)
+    assert disagreement(per_h, fused, alpha).tolist() == [[1.0, 0.0]]  # |2 - 1| / 2 + |2 - 3| / 2
+
+
+def test_known_answer_algorithm_1_defaults_are_the_papers_n_5_m_5_r_1_1():
+    hs = tuple(range(3, 31, 3))
+    # d = 1 on the first five steps (threshold 1.1), 1.5 from the sixth: K = n = 5 (n = 6 gives 6, r = 2.2 more)
+    d = torch.tensor([[1.0] * 5 + [1.5] * 25])
+    assert consensus_length(d, hs).tolist() == [5]
+    # d = 1 everywhere: K stops where fewer than m = 5 horizons cover the step: step 18 is the last
+    # with five (18, 21, 24, 27, 30), so K = 18 (m = 6 would give 15)
+    assert consensus_length(torch.ones(1, 30), hs).tolist() == [18]
+
+
+def test_known_answer_ate_defaults_alpha_0_1_over_the_last_two_chunks():
+    ate = AdaptiveTemporalEnsemble()
+    ate(torch.tensor([[[9.0, 9.0], [9.0, 9.0], [-1.0, 0.0]]]))  # three chunks ago: outside k = 2
+    ate(torch.tensor([[[9.0, 9.0], [0.0, 1.0], [9.0, 9.0]]]))  # its step 1 is "now"
+    out = ate(torch.tensor([[[1.0, 0.0], [9.0, 9.0], [9.0, 9.0]]]))
+    # cosine similarities with the newest prediction (1, 0): 1 and 0; weights softmax(0.1, 0)
+    w = torch.tensor([0.1, 0.0]).softmax(0)
+    torch.testing.assert_close(out, torch.tensor([[w[0].item(), w[1].item()]]))
+
+
+def test_ate_skips_chunks_too_short_to_hold_the_current_step():
+    ate = AdaptiveTemporalEnsemble(k=3)
+    ate(torch.tensor([[[5.0, 5.0]]]))  # H = 1: one step old, it has no prediction for now
+    torch.testing.assert_close(ate(torch.tensor([[[1.0, 2.0]]])), torch.tensor([[1.0, 2.0]]))

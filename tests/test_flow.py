@@ -1,5 +1,7 @@
 """Spec of `flow.py`: the paper's "Flow-matching policies" preliminaries (Eq. 2-5)."""
 
+import math
+
 import pytest
 import torch
 from hypothesis import given
@@ -90,3 +92,25 @@ def test_known_answer_training_time_median_and_embedding():
     assert sample_tau(40001, torch.Generator().manual_seed(1)).median().item() == pytest.approx(0.37067, abs=0.005)
     # one frequency of period 4e-3: tau = 1e-3 is a quarter turn (sin 1, cos 0)
     torch.testing.assert_close(time_embedding(torch.tensor([1e-3]), 2), torch.tensor([[1.0, 0.0]]), atol=1e-6, rtol=0)
+
+
+def test_known_answer_training_times_are_one_minus_the_shifted_beta_draw():
+    # t = u^(1/1.5) * 0.999 + 0.001 on the generator's own uniform draws, tau = 1 - t: so tau <= 0.999
+    u = torch.rand(6, generator=torch.Generator().manual_seed(3)).double()
+    tau = sample_tau(6, torch.Generator().manual_seed(3))
+    torch.testing.assert_close(tau.double(), 1 - (u ** (2 / 3) * 0.999 + 0.001), atol=1e-6, rtol=0)
+
+
+def test_the_euler_sampler_takes_the_papers_ten_steps_by_default():
+    taus = []
+    euler_sample(lambda a, tau: taus.append(tau.flatten()[0].item()) or torch.zeros_like(a), torch.zeros(1, 2, 1))
+    assert taus == pytest.approx([k / 10 for k in range(10)])
+
+
+def test_known_answer_time_embedding_periods_run_geometrically_from_4e_3_to_4():
+    # dim 6: periods 4e-3, sqrt(4e-3 * 4) = 0.12649 and 4. At tau = 1 the shortest has turned 250
+    # times (sin 0, cos 1) and the longest a quarter (sin 1, cos 0); the middle one 7.9057 times.
+    e = time_embedding(torch.tensor([1.0], dtype=torch.float64), 6)[0]
+    middle = 2 * math.pi / (4e-3 * 4.0) ** 0.5
+    expected = [0.0, math.sin(middle), 1.0, 1.0, math.cos(middle), 0.0]
+    assert e.tolist() == pytest.approx(expected, abs=1e-6)

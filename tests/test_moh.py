@@ -301,3 +301,46 @@ def test_known_answer_gate_head_is_a_bias_free_linear_map_without_noise_at_eval(
     with torch.no_grad():
         gate.logit.weight.copy_(torch.tensor([[2.0, -1.0]]))
     assert gate(torch.tensor([[3.0, 4.0]])).tolist() == [2.0]
+
+
+# -- what mutation testing found the suite let through (benchmarks/mutate.py, docs/mutation.md) --
+
+
+def test_known_answer_an_empty_interval_between_repeated_horizons_is_not_averaged_in():
+    # horizons (1, 1, 2, 3): the interval (1, 1] between the repeats has no step but two active
+    # horizons (2 and 3); it must not enter the mean of Eq. (15) as a CV^2 of 0. (0, 1]: usage
+    # (0.1, 0.1, 0.4, 0.4), variance 0.03 over mean^2 0.0625: 0.48; (1, 2]: (0.25, 0.75): 0.5.
+    alpha = torch.tensor([[[0.1, 0.0, 0.0], [0.1, 0.0, 0.0], [0.4, 0.25, 0.0], [0.4, 0.75, 1.0]]])
+    assert balance_loss(alpha, (1, 1, 2, 3)).item() == pytest.approx((0.48 + 0.5) / 2, abs=1e-6)
+
+
+def test_known_answer_eps_enters_the_cv2_denominator_eq_16():
+    # usage (0.25, 0.75): variance 0.125, mean^2 0.25; with eps = 0.25, CV^2 = 0.125 / 0.5
+    alpha = torch.tensor([[[0.25, 0.0], [0.75, 1.0]]])
+    assert balance_loss(alpha, (1, 2), eps=0.25).item() == pytest.approx(0.25, abs=1e-6)
+
+
+def test_the_losses_gradients_match_finite_differences():
+    # an analytic gradient with a term cut from the graph (a detached mean, a detached sum) fails here
+    hs = (2, 3, 5)
+    logits = torch.randn(2, 3, 5, dtype=torch.float64, generator=torch.Generator().manual_seed(0), requires_grad=True)
+    assert torch.autograd.gradcheck(lambda g: balance_loss(gate_softmax(g, hs), hs), (logits,))
+    err = torch.rand(2, 3, 5, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(1), requires_grad=True)
+    assert torch.autograd.gradcheck(lambda e: per_horizon_loss(e, hs), (err,))
+
+
+def test_known_answer_gate_noise_in_training_is_softplus_plus_a_floor_times_a_normal_draw():
+    from moh import GateHead
+
+    gate = GateHead(2).train()
+    with torch.no_grad():
+        gate.logit.weight.copy_(torch.tensor([[2.0, -1.0]]))
+        gate.noise_std.weight.copy_(torch.tensor([[0.5, 0.0]]))
+        gate.noise_std.bias.fill_(0.2)
+    hidden = torch.tensor([[3.0, 4.0], [1.0, -2.0]])
+    torch.manual_seed(7)
+    g = gate(hidden)
+    torch.manual_seed(7)
+    draw = torch.randn(2)
+    std = torch.nn.functional.softplus(torch.tensor([1.7, 0.7])) + 0.01  # 0.5 * x_0 + 0.2, plus the floor
+    torch.testing.assert_close(g, torch.tensor([2.0, 4.0]) + std * draw)

@@ -2,13 +2,15 @@
 (action chunk rearrangement, horizon-specific attention masks, gated mixture, Eq. 9-17)
 and the flow and one-step (pi_reg, appendix "Design of pi_reg") policies built on it."""
 
+import math
+
 import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from torch.nn import functional as F
 
-from flow import interpolate, target_velocity
+from flow import interpolate, target_velocity, time_embedding
 from moh import balance_loss, fuse
 from policy import MoHPolicy, PolicyConfig
 from strategies import horizon_sets
@@ -141,6 +143,16 @@ def test_flow_disagreement_accumulates_over_euler_steps():
     from consensus import disagreement
     # with one Euler step (dt = 1) the accumulated disagreement is that of the final chunks
     torch.testing.assert_close(pred.disagreement, disagreement(pred.per_horizon, pred.fused, pred.alpha))
+    # with three, the sum over the steps of dt times each step's velocity disagreement, by hand
+    policy = make_policy((2, 4), "flow", flow_steps=3)
+    x, d = noise, torch.zeros(2, 4)
+    with torch.no_grad():
+        kvs = policy.encode(obs)
+        for i in range(3):
+            per_v, alpha = policy.mix(kvs, policy.flow_tokens(x, torch.full((2,), i / 3)))
+            v = fuse(per_v, alpha)
+            d, x = d + disagreement(per_v, v, alpha) / 3, x + v / 3
+    torch.testing.assert_close(policy.predict(obs, noise=noise).disagreement, d, rtol=1e-4, atol=1e-5)
 
 
 def test_gate_noise_only_acts_in_training():
@@ -282,8 +294,11 @@ def test_l_mix_trains_the_gate_the_heads_and_the_shared_transformer_and_l_bal_th
     policy = make_policy((2, 4, 6), objective, gate_noise=False)
     obs, actions, noise, tau = loss_inputs(policy)
     reaches = {"gate": policy.gate.logit.weight, "action head": policy.action_out.weight,
-               "shared transformer": policy.blocks[0].qkv.weight, "observation encoder": policy.obs_encoder[0].weight}
-    for term, must_reach in (("loss/mix", list(reaches)), ("loss/bal", ["gate", "shared transformer"])):
+               "shared transformer": policy.blocks[0].qkv.weight, "observation encoder": policy.obs_encoder[0].weight,
+               "position tokens": policy.pos,
+               "input tokens": policy.action_in.weight if objective == "flow" else policy.query}
+    for term, must_reach in (("loss/mix", list(reaches)), ("loss/bal", ["gate", "shared transformer"]),
+                             ("loss/ind", [p for p in reaches if p != "gate"])):
         policy.zero_grad()
         policy.loss(obs, actions, noise=noise, tau=tau)[1][term].backward()
         for part in must_reach:
@@ -341,3 +356,86 @@ def test_no_horizon_copy_is_ignored_at_inference(objective):
         if objective == "regression":
             torch.testing.assert_close(moved.fused - base.fused, base.alpha[:, n, :, None].expand(-1, -1, ACT),
                                        rtol=1e-4, atol=1e-5)
+
+
+# -- what mutation testing found the suite let through (benchmarks/mutate.py, docs/mutation.md) --
+
+
+def loop_block(block, x):
+    """A pre-LN transformer block, token by token and head by head: x (T, W) -> (T, W)."""
+    T, W = x.shape
+    heads, d = block.heads, W // block.heads
+    out = []
+    h = block.ln1(x)
+    qkv = [block.qkv(h[t]) for t in range(T)]
+    for t in range(T):
+        y = []
+        for head in range(heads):
+            q = qkv[t][head * d:(head + 1) * d]
+            keys = [qkv[j][W + head * d:W + (head + 1) * d] for j in range(T)]
+            values = [qkv[j][2 * W + head * d:2 * W + (head + 1) * d] for j in range(T)]
+            scores = torch.stack([q @ k / math.sqrt(d) for k in keys])
+            w = torch.exp(scores - scores.max()) / torch.exp(scores - scores.max()).sum()
+            y.append(sum(w[j] * values[j] for j in range(T)))
+        r = x[t] + block.proj(torch.cat(y))  # the attention's residual
+        out.append(r + block.mlp(block.ln2(r)))  # the MLP's residual
+    return torch.stack(out)
+
+
+def test_a_block_equals_the_token_by_token_pre_ln_reference():
+    from policy import Block
+
+    torch.manual_seed(0)
+    block = Block(8, 2).double()
+    c = torch.randn(1, 3, 8, dtype=torch.float64)
+    torch.testing.assert_close(block.context(c)[0][0], loop_block(block, c[0]))
+
+
+def test_known_answer_flow_tokens_are_the_time_mlp_of_action_and_time_plus_a_position():
+    torch.manual_seed(0)
+    policy = MoHPolicy(PolicyConfig(obs_dim=3, act_dim=2, horizons=(2, 4), width=8, depth=1, heads=2))
+    with torch.no_grad():
+        policy.pos.copy_(torch.arange(32.0).view(4, 8))
+    x, tau = torch.randn(1, 4, 2), torch.tensor([0.3])
+    t = time_embedding(tau, 8)[:, None].expand(-1, 4, -1)
+    expected = policy.time_mlp(torch.cat([policy.action_in(x), t], dim=-1)) + torch.arange(32.0).view(4, 8)
+    torch.testing.assert_close(policy.flow_tokens(x, tau), expected)
+
+
+def test_the_learned_position_and_query_tokens_start_at_the_authors_scale_0_02():
+    torch.manual_seed(0)
+    cfg = dict(obs_dim=3, act_dim=2, horizons=(10, 20, 30), width=64, depth=1, heads=2)
+    flow, reg = MoHPolicy(PolicyConfig(**cfg)), MoHPolicy(PolicyConfig(**cfg, objective="regression"))
+    assert flow.pos.std().item() == pytest.approx(0.02, rel=0.1)  # 1,920 draws
+    reg_query = torch.stack([MoHPolicy(PolicyConfig(**cfg, objective="regression")).query for _ in range(30)])
+    assert reg_query.std().item() == pytest.approx(0.02, rel=0.1) and reg.query.shape == (64,)
+
+
+def test_known_answer_regression_queries_are_the_learned_query_plus_the_position():
+    policy = make_policy((2, 4), "regression")
+    with torch.no_grad():
+        policy.pos.copy_(torch.arange(64.0).view(4, 16))
+        policy.query.fill_(0.5)
+    torch.testing.assert_close(policy.query_tokens(2), (torch.arange(64.0).view(4, 16) + 0.5).expand(2, -1, -1))
+
+
+def test_the_padded_path_agrees_with_the_pad_free_one_whatever_the_batch_heads_and_context_sizes():
+    # batch, heads and context tokens all different (3, 4, 5), so that none stands in for another
+    torch.manual_seed(0)
+    policy = MoHPolicy(PolicyConfig(obs_dim=OBS, act_dim=ACT, horizons=(2, 3, 5), width=16, depth=2, heads=4,
+                                    context_tokens=5)).eval()
+    gen = torch.Generator().manual_seed(1)
+    obs, tokens = torch.randn(3, OBS, generator=gen), None
+    tokens = tokens_for(policy, 3, gen)
+    with torch.no_grad():
+        kvs = policy.encode(obs)
+        torch.testing.assert_close(policy.mix(kvs, tokens, "padded")[0], policy.mix(kvs, tokens, "packed")[0],
+                                   atol=1e-5, rtol=1e-5)
+
+
+def test_auto_execution_runs_padded_below_eight_samples_and_pad_free_from_eight():
+    from policy import PACKED_MIN_BATCH
+
+    policy = make_policy((2, 4))
+    assert PACKED_MIN_BATCH == 8
+    assert [policy.execution_for(b) for b in (1, 7, 8, 64)] == ["padded", "padded", "packed", "packed"]
