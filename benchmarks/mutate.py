@@ -75,10 +75,18 @@ _KEEP = "keep = (n_act > 1) & (steps.sum(dim=1) > 0)  # I: intervals with |H_i| 
 _SPEED = ("only chooses which of the two execution paths runs, or whether the padded context is built once "
           "or per Euler step; the paths agree to float rounding (tests/test_policy.py pins that), so it changes "
           "the time, not a result")
+_SAME_SHAPE = ("of the line's three indices 0, the two that survive read the next block's context keys, or the "
+               "values instead of the keys: tensors of the same shape, and only the shape is used (the third, the "
+               "batch size read as the head count, is killed)")
 _NO_GRAD = "a tensor that takes no gradient (drawn noise, times or fixed weights): detaching it changes nothing"
 EQUIVALENT: dict[tuple[str, str, str], str] = {
     ("moh.py", _KEEP, "value detached from the graph"): "a boolean mask: it has no gradient to detach",
     ("moh.py", _KEEP, ".sum( -> .mean("): "the entries are >= 0, so their sum is > 0 exactly when their mean is",
+    ("moh.py", "n_act = active.sum(dim=1)", "value detached from the graph"): "a count of booleans: it has no gradient",
+    ("moh.py", "def balance_loss(alpha: Tensor, horizons, eps: float = 1e-10, reduce_usage=None) -> Tensor:",
+     "1e-10 -> 2e-10"): ("eps only guards a zero mean; the mean usage of an interval is 1 / (its active horizons), so "
+                         "for the paper's sets (N <= 10) another 1e-10 moves CV^2 by under 1e-8 relative, below float32 "
+                         "rounding (tests pin eps's place in Eq. 16 with an explicit eps)"),
     ("moh.py", "return alpha.sum() * 0.0", ".sum( -> .mean("):
         "both are exactly 0 with a graph to alpha (alpha is checked finite)",
     ("flow.py", "return torch.cat([angle.sin(), angle.cos()], dim=-1)", "drop '-'"):
@@ -87,6 +95,9 @@ EQUIVALENT: dict[tuple[str, str, str], str] = {
      "value detached from the graph"): _NO_GRAD,
     ("policy.py", "tau = sample_tau(B, generator).to(actions)", "value detached from the graph"): _NO_GRAD,
     ("policy.py", "step_w = self.step_weights.to(actions)", "value detached from the graph"): _NO_GRAD,
+    ("policy.py", "B, N = kvs[0][0].shape[0], len(self.horizons)", "0 -> 1"): _SAME_SHAPE,
+    ("policy.py", "ctx_mask = torch.ones(N, kvs[0][0].shape[2], dtype=torch.bool, device=self.mask.device)", "0 -> 1"):
+        _SAME_SHAPE,
     ("policy.py", "execution = execution or self.execution_for(tokens.shape[0])", "0 -> 1"): _SPEED,
     ("policy.py", "execution = execution or self.execution_for(B)", "or -> and"): _SPEED,
     ("policy.py", 'padded = self.padded_context(kvs) if execution == "padded" else None  # once, not per Euler step',

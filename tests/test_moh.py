@@ -325,6 +325,9 @@ def test_the_losses_gradients_match_finite_differences():
     hs = (2, 3, 5)
     logits = torch.randn(2, 3, 5, dtype=torch.float64, generator=torch.Generator().manual_seed(0), requires_grad=True)
     assert torch.autograd.gradcheck(lambda g: balance_loss(gate_softmax(g, hs), hs), (logits,))
+    # and in alpha itself, off the softmax's simplex, where the mean usage of an interval moves too
+    alpha = gate_softmax(logits.detach(), hs).clone().requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda a: balance_loss(a, hs), (alpha,))
     err = torch.rand(2, 3, 5, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(1), requires_grad=True)
     assert torch.autograd.gradcheck(lambda e: per_horizon_loss(e, hs), (err,))
 
@@ -344,3 +347,29 @@ def test_known_answer_gate_noise_in_training_is_softplus_plus_a_floor_times_a_no
     draw = torch.randn(2)
     std = torch.nn.functional.softplus(torch.tensor([1.7, 0.7])) + 0.01  # 0.5 * x_0 + 0.2, plus the floor
     torch.testing.assert_close(g, torch.tensor([2.0, 4.0]) + std * draw)
+
+
+def test_known_answer_interval_matrix_eq_14():
+    from moh import interval_matrix
+
+    # horizons (2, 3, 3): intervals (0, 2] (two steps, each 1/2), (2, 3] (one step), and the empty (3, 3]
+    steps, active = interval_matrix((2, 3, 3))
+    torch.testing.assert_close(steps, torch.tensor([[0.5, 0.5, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]]))
+    assert active.tolist() == [[True, True, True], [False, True, True], [False, False, False]]
+
+
+def test_known_answer_the_usage_handed_to_reduce_usage_is_the_batch_mean_of_eq_14():
+    # (1, 2), two samples: step 0 weights (0.25, 0.75) and (0.5, 0.5) -> usage row (0.375, 0.625);
+    # step 1 is h=2 alone -> (0, 1)
+    alpha = torch.tensor([[[0.25, 0.0], [0.75, 1.0]], [[0.5, 0.0], [0.5, 1.0]]])
+    seen = []
+    balance_loss(alpha, (1, 2), reduce_usage=lambda u: seen.append(u.detach().clone()) or u)
+    torch.testing.assert_close(seen[0], torch.tensor([[0.375, 0.625], [0.0, 1.0]]))
+
+
+def test_the_balance_loss_keeps_its_gradient_through_reduce_usage():
+    # under data parallelism the all-reduced usage must still carry the gradient to the gate
+    hs = (2, 3, 5)
+    logits = torch.randn(2, 3, 5, dtype=torch.float64, generator=torch.Generator().manual_seed(2), requires_grad=True)
+    assert torch.autograd.gradcheck(lambda g: balance_loss(gate_softmax(g, hs), hs, reduce_usage=lambda u: 1.0 * u),
+                                    (logits,))
