@@ -279,13 +279,17 @@ def _job(args: tuple[int, Mutant]) -> tuple[int, str]:
     return i, run_tests(mutant, [own, *[t for t in METHOD_TESTS if t != own]])
 
 
-def whole_suite(mutant: Mutant) -> str:
-    """A method-test survivor against every test, in a fresh interpreter (as CI runs them)."""
+def whole_suite(mutant: Mutant | None) -> str:
+    """A method-test survivor (None: the unmutated code) against every test, in a fresh
+    interpreter, as CI runs them, with every folder the suite reads (the pages and their results)."""
     work = _copy_tree()
     try:
-        for folder in ("benchmarks", "docs"):
+        for folder in ("benchmarks", "docs", "results"):
             shutil.copytree(ROOT / folder, work / folder, ignore=shutil.ignore_patterns("__pycache__"))
-        (work / mutant.file).write_text(mutant.source)
+        for path in ROOT.glob("requirements*.txt"):
+            shutil.copy(path, work / path.name)
+        if mutant is not None:
+            (work / mutant.file).write_text(mutant.source)
         proc = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider"], cwd=work,
                               capture_output=True, text=True, env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1"})
         return "survived" if proc.returncode == 0 else "killed"
@@ -342,6 +346,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"phase=mutate done={done}/{len(mutants)} survived={status.count('survived')} "
                       f"elapsed_s={time.perf_counter() - t0:.0f}", flush=True)
     survivors = [i for i, s in enumerate(status) if s == "survived"]
+    if survivors and whole_suite(None) != "survived":  # else every survivor would read as killed
+        raise SystemExit("error: the whole suite fails on the unmutated code in the copy; fix that first")
     with ThreadPoolExecutor(args.jobs) as threads:  # each runs the whole suite in its own interpreter
         for i, s in zip(survivors, threads.map(lambda i: whole_suite(mutants[i]), survivors)):
             status[i] = s
