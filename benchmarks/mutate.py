@@ -17,9 +17,9 @@ is configuration), runs the method tests on each mutant, and lists what survived
 
 Input validation (`check_*` functions and every `if ...: raise` block) is left alone: the
 bad-input tests cover it, and mutating error messages tells nothing about the method. A survivor
-of the method tests is run again against the whole suite; what survives that is either a hole in
-the spec or an equivalent mutant (one that cannot change any result), and `EQUIVALENT` below says
-which, with the reason. Each mutant runs in a worker process that keeps torch imported and calls
+of the method tests is either an equivalent mutant (one that cannot change any result), listed
+with the reason in `EQUIVALENT` below, or is run again against the whole suite; what survives
+that is a hole in the spec. Each mutant runs in a worker process that keeps torch imported and calls
 pytest in-process (about 2 s a mutant on this CPU instead of 8 s for a fresh interpreter).
 
     python benchmarks/mutate.py                 # every mutant; writes docs/mutation.md
@@ -345,7 +345,10 @@ def main(argv: list[str] | None = None) -> int:
             if done % 25 == 0 or done == len(mutants):
                 print(f"phase=mutate done={done}/{len(mutants)} survived={status.count('survived')} "
                       f"elapsed_s={time.perf_counter() - t0:.0f}", flush=True)
-    survivors = [i for i, s in enumerate(status) if s == "survived"]
+    # the whole suite for what survives the method tests and is not explained as equivalent (an
+    # equivalent mutant changes no result, so no test can kill it; it is reported with its reason)
+    survivors = [i for i, s in enumerate(status) if s == "survived"
+                 and (mutants[i].file, mutants[i].text, mutants[i].what) not in EQUIVALENT]
     if survivors and whole_suite(None) != "survived":  # else every survivor would read as killed
         raise SystemExit("error: the whole suite fails on the unmutated code in the copy; fix that first")
     with ThreadPoolExecutor(args.jobs) as threads:  # each runs the whole suite in its own interpreter
@@ -361,7 +364,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"printed on {time.strftime('%Y-%m-%d')} at commit {provenance.commit()} ({args.jobs} workers on this "
                 "project's 2-core machine). It changes one token of the method code at a time (the kinds of change "
                 "are listed in the script's docstring), runs the method tests on each mutant and the whole suite on "
-                "what survives them; a mutant the suite kills is a change the spec notices. It does not run in CI "
+                "what survives them unexplained; a mutant the suite kills is a change the spec notices. It does not run in CI "
                 "(it takes about an hour here); rerun it after changing a method file or its tests.\n\n")
         Path(args.out).write_text(head + md)
     print(md)
