@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# The decisive runs of docs/decisions.md ("The decisive runs"): batches of training seeds, each
+# trained and evaluated from one git worktree of one commit, so that every batch has the same code
+# fingerprint and ledger.py merges them. Checkpoints and outputs go to this checkout's runs/.
+#
+#   git worktree add /tmp/decisive 0452275          # the commit of results/decisive/s0-1.json
+#   benchmarks/decisive.sh /tmp/decisive "2 3" "4 5"  # then copy runs/decisive-sS1-S2/results.json to
+#                                                     # results/decisive/sS1-S2.json and run pages.py --update
+set -euo pipefail
+wt=$1; shift
+root=$(cd "$(dirname "$0")/.." && pwd)
+mkdir -p "$root/runs"
+for batch in "$@"; do
+  name=decisive-s${batch// /-}
+  (cd "$wt" && "$root/.venv/bin/python" train_toy.py --preset plateau --seeds $batch --eval-seed 300000 \
+     --episodes-per-task 200 --ckpt-dir "$root/runs/decisive-checkpoints" --out "$root/runs/$name") \
+     > "$root/runs/$name.log" 2>&1
+done
