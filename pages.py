@@ -95,15 +95,13 @@ def paste(marker: str, source: Path, root: str | Path = ROOT) -> list[Path]:
 # ---------------------------------------------------------------------------------------
 
 
-def _learning_curve(part: str = "markdown"):
-    def make() -> str:
-        sys.path.insert(0, str(ROOT / "benchmarks"))
-        import learning_curve
+def _learning_curve() -> str:
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import learning_curve
 
-        files = sorted((str(p) for p in (ROOT / "results/learning-curve").glob("lc-*.json")),
-                       key=lambda f: int(f.rsplit("-", 1)[1].split(".")[0]))
-        return getattr(learning_curve, part)(files)
-    return make
+    files = sorted((str(p) for p in (ROOT / "results/learning-curve").glob("lc-*.json")),
+                   key=lambda f: int(f.rsplit("-", 1)[1].split(".")[0]))
+    return learning_curve.markdown(files)
 
 
 def _decisive(part: str):
@@ -147,8 +145,7 @@ def _committed(name: str):
 
 
 SOURCES = {
-    "learning-curve": _learning_curve(),
-    "learning-curve-summary": _learning_curve("summary"),
+    "learning-curve": _learning_curve,
     "coverage": _committed("coverage.md"),
     "bench": _committed("perf/bench_moh-1.md"),
     "bench2": _committed("perf/bench_moh-2.md"),

@@ -203,11 +203,18 @@ def variance_components(d) -> tuple[float, float, float]:
     """(sigma_u^2, sigma_v^2, sigma_w^2) of the two-way table d (S >= 2, E) by the usual mean
     squares: sigma_w^2 the residual mean square, sigma_u^2 = (MS_seeds - sigma_w^2) / E and
     sigma_v^2 = (MS_episodes - sigma_w^2) / S, each at least 0."""
+    S, E = np.shape(d)
+    ms_seeds, ms_episodes, ms_w = mean_squares(d)
+    return max(0.0, (ms_seeds - ms_w) / E), max(0.0, (ms_episodes - ms_w) / S), ms_w
+
+
+def mean_squares(d) -> tuple[float, float, float]:
+    """(MS_seeds, MS_episodes, MS_residual) of the two-way table d (S >= 2, E)."""
     d = np.asarray(d, dtype=np.float64)
     S, E = d.shape
     row, col = d.mean(axis=1, keepdims=True), d.mean(axis=0, keepdims=True)
     ms_w = float(((d - row - col + d.mean()) ** 2).sum() / ((S - 1) * (E - 1)))
-    return (max(0.0, (E * row.var(ddof=1) - ms_w) / E), max(0.0, (S * col.var(ddof=1) - ms_w) / S), ms_w)
+    return float(E * row.var(ddof=1)), float(S * col.var(ddof=1)), ms_w
 
 
 def plan_for_half_width(a, b, target: float = 0.02, max_seeds: int = 100, episode_factors=(1, 2, 4, 8),
@@ -228,7 +235,7 @@ def plan_for_half_width(a, b, target: float = 0.02, max_seeds: int = 100, episod
         raise ValueError(f"a: expected outcomes of at least 2 training seeds to size the seed term, got {S}")
     var_u, var_v, ms_w = variance_components(d)
     if seed_scale != 1.0:  # the seeds' mean square estimates sigma_w^2 + E sigma_u^2 >= sigma_w^2: an upper end
-        ms_seeds = E * d.mean(axis=1).var(ddof=1)  # starts from at least the residual's (seeds that agree exactly)
+        ms_seeds = mean_squares(d)[0]  # starts from at least the residual's (seeds that agree exactly)
         var_u = max(0.0, (seed_scale * (max(ms_seeds, ms_w) if seed_scale > 1 else ms_seeds) - ms_w) / E)
     for factor in episode_factors:
         E2 = E * factor

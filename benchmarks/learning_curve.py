@@ -97,11 +97,6 @@ def markdown(files: list[str]) -> str:
             + seed_plan(files, plateau or rule3))
 
 
-def summary(files: list[str]) -> str:
-    """The README's excerpt: the curve's table and the plateau sentence."""
-    return markdown(files).split("\n\n### Each horizon")[0] + "\n"
-
-
 def expected_half_width(d, seeds: int, episodes: int) -> float:
     """The 95% half-width paired.py's interval would have at `seeds` seeds and `episodes` episodes,
     on the variance components of the table d (S, E) (`paired.variance_components`)."""
