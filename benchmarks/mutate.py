@@ -297,13 +297,18 @@ def whole_suite(mutant: Mutant | None) -> str:
         shutil.rmtree(work, ignore_errors=True)
 
 
+def _cell(text: str) -> str:
+    """Text fit for a markdown table cell: a `|` (as in `|H_i|`) would end the cell."""
+    return text.replace("|", "\\|")
+
+
 def report(mutants: list[Mutant], status: list[str], seconds: float, files: list[str]) -> str:
     killed = sum(s != "survived" for s in status)
     rows = []
     for m, s in zip(mutants, status):
         if s == "survived":
             why = EQUIVALENT.get((m.file, m.text, m.what), "**unexplained: a hole in the spec**")
-            rows.append(f"| `{m.file}:{m.line}` | `{m.text}` | {m.what} | {why} |")
+            rows.append(f"| `{m.file}:{m.line}` | `{_cell(m.text)}` | {_cell(m.what)} | {_cell(why)} |")
     per_file = []
     for f in files:
         mine = [s for m, s in zip(mutants, status) if m.file == f]
@@ -365,7 +370,8 @@ def main(argv: list[str] | None = None) -> int:
                 "project's 2-core machine). It changes one token of the method code at a time (the kinds of change "
                 "are listed in the script's docstring), runs the method tests on each mutant and the whole suite on "
                 "what survives them unexplained; a mutant the suite kills is a change the spec notices. It does not run in CI "
-                "(it takes about an hour here); rerun it after changing a method file or its tests.\n\n")
+                f"(this run took {(time.perf_counter() - t0) / 60:.0f} minutes); rerun it after changing a method file "
+                "or its tests.\n\n")
         Path(args.out).write_text(head + md)
     print(md)
     return 0

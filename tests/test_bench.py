@@ -34,3 +34,14 @@ def test_the_shared_first_block_lever_predicts_what_the_padded_path_does():
         padded = bench_moh.make_policy(bench_moh.MOH10, objective, execution="padded").eval()
         shared = latency_levers.shared_first_block(bench_moh.make_policy(bench_moh.MOH10, objective))
         assert latency_levers.max_diff(padded.predict(obs, **kw), shared.predict(obs, **kw)) < 1e-5, objective
+
+
+def test_the_mutation_report_keeps_a_pipe_in_the_code_inside_its_table_cell():
+    import mutate
+
+    line = "keep = (n_act > 1)  # I: intervals with |H_i| > 1"
+    m = mutate.Mutant("moh.py", 7, line, "drop '>'", "")
+    md = mutate.report([m], ["survived"], 1.0, ["moh.py"])
+    row = next(r for r in md.splitlines() if r.startswith("| `moh.py:7`"))
+    cells = [c for c in row.replace("\\|", "").split("|")][1:-1]  # the escaped pipes stay in their cell
+    assert len(cells) == 4 and "\\|H_i\\|" in row and "unexplained" in cells[3]
