@@ -8,6 +8,7 @@ a flag given explicitly still overrides.
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -87,7 +88,8 @@ class Config:
     """torch threads of each process that trains or evaluates. The numbers depend on it (float
     sums split differently), not on --jobs; 1 keeps a busy core from stalling the run."""
     jobs: int = 2
-    """Processes that train, then evaluate, policies at a time (spawned workers)."""
+    """Processes that train, then evaluate, policies at a time (spawned workers); not under
+    torchrun, where the ranks share the work."""
     film_every: int = 3
     """The rollout GIF keeps one frame every this many control steps (and the last)."""
     representation: str = "positions"
@@ -181,6 +183,12 @@ def parse_config(argv: list[str] | None = None, description: str = "") -> Config
     if values.get("study") and ignored:
         raise ValueError(f"--study: trains the policies each study needs and films nothing; "
                          f"{', '.join(ignored)} would be ignored")
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1:  # under torchrun the ranks are the workers
+        if values.get("study"):
+            raise ValueError("--study: a study runs in one process, not under torchrun")
+        if "jobs" in given:
+            raise ValueError("--jobs: under torchrun every rank trains and evaluates its share, so --jobs would be "
+                             "ignored; set the workers with torchrun's --nproc_per_node")
     if values.get("study") and "seeds" not in given and not values.get("quick"):
         values["seeds"] = [0, 1, 2]  # studies report mean +- std over 3 seeds by default
     cfg = Config(**values)

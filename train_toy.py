@@ -105,8 +105,6 @@ def _run(cfg: Config, world: distributed.World, suite, identity: dict) -> dict:
     log("data", seed=cfg.seeds[0], samples=len(first.obs), chunk=H_data, fill="last-action",
         elapsed_s=phases.seconds["demonstrations"])
     if cfg.study:
-        if world.size > 1:
-            raise SystemExit("error: --study runs in one process, not under torchrun")
         return studies.run(cfg, tasks, list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task)),
                            trainer, t_start, identity)
     with phases("expert"):

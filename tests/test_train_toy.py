@@ -276,6 +276,23 @@ def test_every_flag_is_checked_before_any_work_with_one_line(args, message, tmp_
     assert not (tmp_path / "out").exists(), "nothing may be written before the flags are checked"
 
 
+@pytest.mark.parametrize("args, message", [
+    (["--quick", "--jobs", "2"], "--jobs: under torchrun every rank trains and evaluates its share"),
+    (["--quick", "--jobs=1"], "--jobs: under torchrun"),
+    (["--quick", "--study", "ate"], "--study: a study runs in one process, not under torchrun"),
+])
+def test_under_torchrun_a_flag_the_ranks_would_ignore_is_refused_before_any_work(args, message, tmp_path, capsys,
+                                                                                   monkeypatch):
+    monkeypatch.setenv("WORLD_SIZE", "2")  # what torchrun sets; refused before the process group is joined
+    with pytest.raises(SystemExit) as stop:
+        tt.main([*args, "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "out").exists()
+    monkeypatch.setenv("WORLD_SIZE", "1")  # in one process the same flags are fine
+    assert tt.parse_config(["--quick", "--jobs", "2"]).jobs == 2
+
+
 def test_an_unwritable_output_folder_fails_at_once_with_one_line(tmp_path, capsys):
     a_file = tmp_path / "file"
     a_file.write_text("x")
