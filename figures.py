@@ -26,11 +26,24 @@ def pyplot():
     return plt
 
 
-def save_figure(fig, path) -> None:
+def save_figure(fig, path, data: str = "") -> None:
+    """Write `fig` as PNG; `data`, the numbers it plots as text, goes into the file's Description
+    field (`plotted_data` reads it back), so that a page check can tell a stale figure."""
     import matplotlib.pyplot as plt
 
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight"))
+    meta = {"Description": data} if data else None
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight", metadata=meta))
     plt.close(fig)
+
+
+def plotted_data(path) -> str:
+    """The Description a figure was saved with ("" when none, or no such file)."""
+    from PIL import Image
+
+    if not Path(path).exists():
+        return ""
+    with Image.open(path) as im:
+        return im.text.get("Description", "")
 
 
 def success_interval(runs: list[dict], task: str) -> tuple[float, float, float]:
@@ -112,6 +125,43 @@ def dynamic_figure(runs: list[dict], path) -> None:
     ax.set_title(f"MoH{{3..30}}: dynamic inference (blue) and fixed prefixes (orange)\n{seeds}, "
                  f"{runs[0]['episodes_per_task']} episodes per task; bars: {spread}", fontsize=8)
     save_figure(fig, path)
+
+
+def claims_points(rows: list[dict]) -> list[tuple[str, float, float, float, str]]:
+    """(label, a - b, low, high in points, verdict) of each Claims row that has a difference."""
+    return [(f"{r['id']}  {r['a']} − {r['b']}" + ("" if r["task"] == "average" else f" on {r['task']}"),
+             round(100 * r["diff"], 1), round(100 * r["ci95"][0], 1), round(100 * r["ci95"][1], 1), r["verdict"])
+            for r in rows if "diff" in r]
+
+
+def claims_data(rows: list[dict], seeds: list[int], episodes: int) -> str:
+    """What `claims_figure` plots, as text: its caption's seeds and episodes, then a line a row."""
+    seed_text = f"training seeds {seeds[0]}–{seeds[-1]} ({len(seeds)})" if len(seeds) > 1 else f"training seed {seeds[0]}"
+    lines = [f"{label}: {d:+.1f} [{lo:+.1f}, {hi:+.1f}] {verdict}" for label, d, lo, hi, verdict in claims_points(rows)]
+    return "\n".join([f"{seed_text}, {episodes} episodes per task", *lines])
+
+
+def claims_figure(rows: list[dict], seeds: list[int], episodes: int, margin: float, path) -> None:
+    """The Claims rows as a forest plot: each paired difference with its 95% interval, the +-margin
+    band in grey (an interval inside it reads "level"), the verdict beside each row."""
+    plt = pyplot()
+    points = claims_points(rows)
+    fig, ax = plt.subplots(figsize=(7.0, 0.45 * len(points) + 1.4))
+    ys = np.arange(len(points))[::-1]
+    ax.axvspan(-100 * margin, 100 * margin, color="0.85", label=f"±δ = {100 * margin:.0f} points")
+    ax.axvline(0, color="0.4", lw=0.8)
+    for y, (label, d, lo, hi, verdict) in zip(ys, points):
+        ax.errorbar(d, y, xerr=[[d - lo], [hi - d]], marker="o", color="black", capsize=3)
+        ax.annotate(verdict, (1.01, y), xycoords=("axes fraction", "data"), va="center", fontsize=8)
+    ax.set_yticks(ys, [p[0] for p in points], fontsize=8)
+    span = max(10.0, *(abs(v) for p in points for v in p[2:4]))
+    ax.set_xlim(-span - 1, span + 1)
+    ax.set_xlabel("a − b, points of success (95 % interval)")
+    ax.legend(fontsize=7, loc="lower left")
+    data = claims_data(rows, seeds, episodes)
+    ax.set_title(f"The Claims rows: {data.splitlines()[0]};\nintervals over the seeds and the episodes (paired.py)",
+                 fontsize=9)
+    save_figure(fig, path, data=data)
 
 
 def gate_figure(alpha: dict[str, np.ndarray], horizons: list[int], path, title: str = "") -> None:

@@ -7,8 +7,8 @@ markers), changes every page that holds the marker or none of them, and refuses 
 not write back as it found it (a symlink, a read-only file).
 
     python pages.py MARKER FILE      # FILE: a run's results.md, claims.md or a table it printed
-    python pages.py --update         # remake every section of SOURCES from the committed results/
-    python pages.py --check          # which sections differ from their results (the suite runs it)
+    python pages.py --update         # remake every section of SOURCES and every figure of FIGURES
+    python pages.py --check          # which sections or figures differ from their results (the suite runs it)
 """
 
 from __future__ import annotations
@@ -104,22 +104,42 @@ def _learning_curve() -> str:
     return learning_curve.markdown(files)
 
 
-def _decisive(part: str):
+def _decisive_merged() -> dict:
     """The decisive runs' batches in results/decisive/, merged over their training seeds as
-    `python ledger.py seeds` merges them: the Claims table ("claims") or the run's tables."""
+    `python ledger.py seeds` merges them."""
+    import ledger
+    import provenance
+
+    files = sorted((ROOT / "results/decisive").glob("s*.json"), key=lambda p: int(p.stem[1:].split("-")[0]))
+    if not files:
+        raise ValueError("results/decisive/: holds no batch yet")
+    results = [(str(f.relative_to(ROOT)), provenance.load(f, "runs")) for f in files]
+    return results[0][1] if len(results) == 1 else ledger.merge_seeds(results)
+
+
+def _decisive(part: str):
+    """The merged decisive runs' Claims table ("claims") or the run's tables."""
     def make() -> str:
         import claims
-        import ledger
-        import provenance
         import report
 
-        files = sorted((ROOT / "results/decisive").glob("s*.json"), key=lambda p: int(p.stem[1:].split("-")[0]))
-        if not files:
-            raise ValueError("results/decisive/: holds no batch yet")
-        results = [(str(f.relative_to(ROOT)), provenance.load(f, "runs")) for f in files]
-        merged = results[0][1] if len(results) == 1 else ledger.merge_seeds(results)
+        merged = _decisive_merged()
         return claims.claims_markdown(merged) if part == "claims" else report.default_run_markdown(merged)
     return make
+
+
+def _claims_figure(path: Path | None = None) -> str:
+    """The Claims rows of the merged decisive runs as figures.claims_data gives them; drawn to
+    `path` when one is given."""
+    import claims
+    import figures
+    import paired
+
+    merged = _decisive_merged()
+    rows, cfg = claims.default_claims(merged), merged["config"]
+    if path is not None:
+        figures.claims_figure(rows, cfg["seeds"], cfg["episodes_per_task"], paired.MARGIN, path)
+    return figures.claims_data(rows, cfg["seeds"], cfg["episodes_per_task"])
 
 
 def _default_output() -> str:
@@ -158,6 +178,10 @@ SOURCES = {
 }
 """marker -> the function that makes its section's text from the committed results."""
 
+FIGURES = {"docs/fig_claims.png": _claims_figure}
+"""figure -> the function that gives the numbers it plots (and draws it, given a path): each PNG
+carries those numbers in its Description field, so that a stale figure is found like a stale table."""
+
 
 def section(doc: str, marker: str) -> str:
     start, end = f"<!-- {marker}:start -->", f"<!-- {marker}:end -->"
@@ -171,6 +195,9 @@ def stale(root: str | Path = ROOT) -> list[str]:
         holders = documents_with(marker, root)
         text = make().strip() if holders else ""
         out += [f"{page.relative_to(root)}: {marker}" for page in holders if section(page.read_text(), marker) != text]
+    import figures
+
+    out += [f"{name}: figure" for name, make in FIGURES.items() if figures.plotted_data(Path(root) / name) != make()]
     return out
 
 
@@ -189,6 +216,9 @@ if __name__ == "__main__":
                 pages = documents_with(marker)
                 write_pages({p: replaced(p.read_text(), marker, text, str(p)) for p in pages})
                 print(f"{marker}: {', '.join(str(p.relative_to(ROOT)) for p in pages) or 'on no page'}")
+            for name, make in FIGURES.items():  # every figure, redrawn from the committed results
+                make(ROOT / name)
+                print(f"{name}: redrawn")
             raise SystemExit(0)
         if len(args) != 2:
             raise SystemExit("usage: python pages.py MARKER FILE  (pastes FILE between the markers, in README.md or "

@@ -266,6 +266,30 @@ def test_pasting_refuses_a_symlinked_page(site):
     assert "| old |" in (site / "README.md").read_text()
 
 
+def test_a_figure_is_stale_when_the_numbers_it_plots_are_not_what_its_results_give_now(site, monkeypatch):
+    import figures
+
+    rows = [{"id": "C2", "a": "MoH", "b": "H=20", "task": "average", "diff": 0.033, "ci95": (-0.041, 0.107),
+             "verdict": "undecided"},
+            {"id": "C5", "verdict": "—"}]  # a row without a difference is not plotted
+    assert figures.claims_points(rows) == [("C2  MoH − H=20", 3.3, -4.1, 10.7, "undecided")]
+    now = {"rows": rows}
+
+    def make(path=None):
+        if path is not None:
+            figures.claims_figure(now["rows"], [0, 1], 200, 0.02, path)
+        return figures.claims_data(now["rows"], [0, 1], 200)
+
+    monkeypatch.setattr(pages, "SOURCES", {})
+    monkeypatch.setattr(pages, "FIGURES", {"docs/f.png": make})
+    assert pages.stale(site) == ["docs/f.png: figure"]  # not drawn yet
+    make(site / "docs/f.png")
+    assert pages.stale(site) == []
+    assert figures.plotted_data(site / "docs/f.png").startswith("training seeds 0–1 (2), 200 episodes per task\n")
+    now["rows"] = [{**rows[0], "diff": 0.034}]  # the results moved; the figure did not
+    assert pages.stale(site) == ["docs/f.png: figure"]
+
+
 # -- a run owns its folder ------------------------------------------------------------------
 
 
