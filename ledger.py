@@ -6,6 +6,8 @@ combined; nothing here is the method.
 - `merge_seeds`: runs of the same config, benchmark, episodes and code on disjoint training seeds
   (`--seeds 3 4 5` now, `--seeds 6 ... 19` later, possibly on another machine) become one result,
   as if one run had trained every seed: its runs, comparisons and tables are those of all seeds.
+  The same for `--study` runs of the same studies (`merge_study_seeds`), for the studies whose
+  record keeps every seed's numbers.
 - `merge_tasks`: one result per maze (one task each) joined into one table whose average is over
   the mazes, for runs of the same config, episodes, seeds and code.
 
@@ -24,26 +26,39 @@ import report
 SUMMED = ("wall_seconds", "checkpoints_reused", "policies_trained")
 
 
-def merge_seeds(results: list[tuple[str, dict]]) -> dict:
-    """One default-run result from (label, result) pairs on disjoint training seeds; ValueError
-    naming the field when two are not comparable or share a seed."""
+def _seed_owners(results: list[tuple[str, dict]]) -> dict[int, str]:
+    """training seed -> the label of the one result that holds it; ValueError naming the field
+    when two results are not comparable or share a seed."""
     if len(results) < 2:
         raise ValueError("results: expected at least two files to merge")
     provenance.require_comparable(results, ("benchmark", "episodes", "protocol", "training", "code"))
     seen: dict[int, str] = {}
     for label, res in results:
-        if "runs" not in res:
-            raise ValueError(f"{label}: holds --study results; merge_seeds joins default runs")
+        for seed in res["config"]["seeds"]:
+            if seed in seen:
+                raise ValueError(f"seeds: training seed {seed} is in both {seen[seed]} and {label}")
+            seen[seed] = label
+    return seen
+
+
+def merge_seeds(results: list[tuple[str, dict]]) -> dict:
+    """One result from (label, result) pairs on disjoint training seeds: default runs, or --study
+    runs (`merge_study_seeds`); ValueError naming the field when two are not comparable or share
+    a seed."""
+    if results and all("studies" in res for _, res in results):
+        return merge_study_seeds(results)
+    seen = _seed_owners(results)
+    kinds = {("studies" if "studies" in res else "runs"): label for label, res in results}
+    if len(kinds) > 1:
+        raise ValueError(f"{kinds['studies']}: holds --study results, {kinds['runs']} a default run's; "
+                         "they cannot be merged")
+    for label, res in results:
         names = sorted({r["name"] for r in res["runs"]})
         first = sorted({r["name"] for r in results[0][1]["runs"]})
         if names != first:
             raise ValueError(f"policies: {results[0][0]} has {first}, {label} has {names}")
         if res["expert_success"] != results[0][1]["expert_success"]:
             raise ValueError(f"expert_success: {label} differs from {results[0][0]} on the same episodes")
-        for seed in res["config"]["seeds"]:
-            if seed in seen:
-                raise ValueError(f"seeds: training seed {seed} is in both {seen[seed]} and {label}")
-            seen[seed] = label
     base = results[0][1]
     cfg = {**base["config"], "seeds": sorted(seen)}
     rank = {name: i for i, name in enumerate(dict.fromkeys(r["name"] for r in base["runs"]))}
@@ -64,6 +79,59 @@ def merge_seeds(results: list[tuple[str, dict]]) -> dict:
                                "commit": res["provenance"]["commit"]} for label, res in results]}
     merged.update({k: sum(res.get(k, 0) for _, res in results) for k in SUMMED})
     return merged
+
+
+MERGEABLE_STUDIES = ("dynamic", "ate", "regression", "ablations", "density", "max-horizon", "l1-error")
+"""Studies whose record keeps every seed's numbers; the others (thresholds: one rollout; gate-weights
+and scale: summaries over the seeds) run on all their seeds at once."""
+
+
+def merge_study_seeds(results: list[tuple[str, dict]]) -> dict:
+    """One --study result from (label, result) pairs on disjoint training seeds, as if one run had
+    trained every seed: each study's runs joined and its paired comparisons made again over all
+    the seeds (`studies.comparisons`), l1-error's per-seed errors joined in seed order."""
+    import studies
+
+    seen = _seed_owners(results)
+    (label0, base), seeds = results[0], sorted(seen)
+    names = list(base["studies"])
+    for label, res in results:
+        if list(res["studies"]) != names:
+            raise ValueError(f"studies: {label0} has {names}, {label} has {list(res['studies'])}")
+    merged_studies = {}
+    for name in names:
+        if name not in MERGEABLE_STUDIES:
+            raise ValueError(f"studies: {name} keeps summaries over its seeds, which a merge cannot redo; "
+                             f"run it on all its seeds at once")
+        recs = [(label, res["studies"][name], res["config"]["seeds"]) for label, res in results]
+        for key, value in recs[0][1].items():  # the study's own settings (ATE's alpha, the demos) must agree
+            if key not in ("runs", "comparisons", "rows") and any(r.get(key) != value for _, r, _ in recs):
+                raise ValueError(f"studies.{name}.{key}: differs between {label0} and another file")
+        if name == "l1-error":
+            rows = []
+            for i, row in enumerate(recs[0][1]["rows"]):
+                per_seed = {}
+                for label, rec, batch_seeds in recs:
+                    other = rec["rows"][i] if i < len(rec["rows"]) else {}
+                    if (other.get("name"), other.get("split")) != (row["name"], row["split"]):
+                        raise ValueError(f"studies.l1-error.rows: {label} does not have {label0}'s rows")
+                    for t in base["tasks"]:
+                        per_seed.update({(t, s): v for s, v in zip(batch_seeds, other["l1_cm"][t])})
+                rows.append({**row, "l1_cm": {t: [per_seed[t, s] for s in seeds] for t in base["tasks"]}})
+            merged_studies[name] = {**recs[0][1], "rows": rows}
+            continue
+        order = {n: i for i, n in enumerate(dict.fromkeys(r["name"] for r in recs[0][1]["runs"]))}
+        for label, rec, _ in recs:
+            if {r["name"] for r in rec["runs"]} != set(order):
+                raise ValueError(f"studies.{name}.runs: {label} has other policies than {label0}")
+        runs = sorted((r for _, rec, _ in recs for r in rec["runs"]), key=lambda r: (order[r["name"]], r["seed"]))
+        merged_studies[name] = {**recs[0][1], "runs": runs}
+        if "comparisons" in recs[0][1]:
+            merged_studies[name]["comparisons"] = studies.comparisons(name, runs, base["tasks"])
+    return {**base, "config": {**base["config"], "seeds": seeds}, "studies": merged_studies,
+            "wall_seconds": sum(res.get("wall_seconds", 0) for _, res in results),
+            "merged_from": [{"file": label, "seeds": res["config"]["seeds"], "commit": res["provenance"]["commit"]}
+                            for label, res in results]}
 
 
 def merge_tasks(results: list[tuple[str, dict]]) -> tuple[list[dict], list[str]]:
@@ -127,7 +195,7 @@ if __name__ == "__main__":
     try:
         if args[0] == "seeds":
             out, files = args[1], args[2:]
-            merged = merge_seeds([(f, provenance.load(f, "runs")) for f in files])
+            merged = merge_seeds([(f, provenance.load(f)) for f in files])
             report.write_json(out, merged)
             print(f"merged training seeds {merged['config']['seeds']} of {len(files)} files into {out}")
         else:

@@ -289,6 +289,11 @@ def pairs(study: str, runs: list[dict]) -> list[tuple[str, str]]:
     return []
 
 
+def comparisons(study: str, runs: list[dict], tasks: list[str]) -> list[dict]:
+    """The paired differences a study reports on its runs: `pairs`, on every task and the average."""
+    return [c for a, b in pairs(study, runs) for c in paired.compare(runs, a, b, tasks)]
+
+
 STUDIES = {"dynamic": study_dynamic, "l1-error": study_l1_error, "thresholds": study_thresholds,
            "ate": study_ate, "regression": study_regression, "ablations": study_ablations,
            "density": study_density, "max-horizon": study_max_horizon, "gate-weights": study_gate_weights,
@@ -381,8 +386,7 @@ def run(cfg, tasks: list[str], eval_seeds: list[int], trainer: training.Trainer,
             t0 = time.perf_counter()
             records[name] = STUDIES[name](ctx)
             if pairs(name, records[name].get("runs", [])):
-                records[name]["comparisons"] = [c for a, b in pairs(name, records[name]["runs"])
-                                                for c in paired.compare(records[name]["runs"], a, b, tasks)]
+                records[name]["comparisons"] = comparisons(name, records[name]["runs"], tasks)
             trainer.log("study", name=name, elapsed_s=time.perf_counter() - t0)
         result = {"config": dataclasses.asdict(cfg), **record, "tasks": tasks,
                   "wall_seconds": time.perf_counter() - t_start, "studies": records}

@@ -174,6 +174,53 @@ def test_merging_refuses_shared_seeds_other_fingerprints_and_other_configs(runs)
         ledger.merge_seeds([("A", zero), ("B", {**one, "runs": [r for r in one["runs"] if r["name"] != "H=10"]})])
 
 
+def _study_result(both: dict, seeds: list[int]) -> dict:
+    """A --study result on `seeds` made from the quick two-seed run's records: its fixed runs
+    renamed into the ATE study's rows, and an l1-error row per single horizon."""
+    import studies
+
+    rename = {"H=30": "baseline H=30", "H=10": "baseline H=30 + ATE", studies.DENSE: studies.DENSE,
+              "MoH{10,20,30}": f"{studies.DENSE} + ATE"}
+    runs = sorted(({**r, "name": rename[r["name"]]} for r in both["runs"]
+                   if r["name"] in rename and r["execution"] == "fixed" and r["n_exec"] == 5 and r["seed"] in seeds),
+                  key=lambda r: (list(rename.values()).index(r["name"]), r["seed"]))  # a study's order
+    tasks = both["tasks"]
+    l1 = [{"name": n, "split": split, "l1_cm": {t: [0.1 * s + i + len(t) for s in seeds] for t in tasks}}
+          for i, n in enumerate(("H=10", "H=30")) for split in ("train", "held-out")]
+    rest = {k: v for k, v in both.items() if k not in ("runs", "comparisons", "gate_weights", "expert_success")}
+    return {**rest, "config": {**both["config"], "seeds": seeds, "study": ["ate", "l1-error"]},
+            "studies": {"ate": {"runs": runs, "alpha": 0.1, "k": 2, "comparisons": studies.comparisons("ate", runs, tasks)},
+                        "l1-error": {"rows": l1, "demos_per_task": 3}}}
+
+
+def test_study_results_on_disjoint_seeds_merge_into_what_one_run_of_all_the_seeds_holds(runs):
+    both = json.loads(runs["both"].read_text())
+    joint, zero, one = (_study_result(both, seeds) for seeds in ([0, 1], [0], [1]))
+    merged = ledger.merge_seeds([("one", one), ("zero", zero)])  # in any order
+    assert merged["config"]["seeds"] == [0, 1] and merged["studies"] == joint["studies"]
+    assert merged["studies"]["ate"]["comparisons"] != zero["studies"]["ate"]["comparisons"]
+    assert [m["seeds"] for m in merged["merged_from"]] == [[1], [0]]
+    assert set(claims.study_claims(merged["studies"])) == {"C6", "C7"}
+
+
+def test_merging_study_results_refuses_other_studies_settings_summaries_and_a_default_run(runs):
+    both = json.loads(runs["both"].read_text())
+    zero, one = _study_result(both, [0]), _study_result(both, [1])
+    cases = [({**one, "studies": {"ate": one["studies"]["ate"]}}, "^studies: zero has \\['ate', 'l1-error'\\]"),
+             ({**one, "studies": {**one["studies"], "ate": {**one["studies"]["ate"], "alpha": 0.2}}},
+              "^studies.ate.alpha: differs"),
+             (json.loads(runs["one"].read_text()), "^zero: holds --study results, one a default run's")]
+    for other, message in cases:
+        with pytest.raises(ValueError, match=message):
+            ledger.merge_seeds([("zero", zero), ("one", other)])
+    summary = {"task": "reach", "steps": []}
+    with pytest.raises(ValueError, match="^studies: thresholds keeps summaries over its seeds"):
+        ledger.merge_seeds([("zero", {**zero, "studies": {"thresholds": summary}}),
+                            ("one", {**one, "studies": {"thresholds": summary}})])
+    with pytest.raises(ValueError, match="^seeds: training seed 0 is in both"):
+        ledger.merge_seeds([("zero", zero), ("again", zero)])
+
+
 def test_joined_mazes_hold_a_policy_over_every_files_task_and_drop_one_missing_anywhere(runs):
     res = json.loads(runs["zero"].read_text())
 
