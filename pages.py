@@ -104,17 +104,24 @@ def _learning_curve() -> str:
     return learning_curve.markdown(files)
 
 
-def _decisive_merged() -> dict:
-    """The decisive runs' batches in results/decisive/, merged over their training seeds as
-    `python ledger.py seeds` merges them."""
+def _decisive_merged(folder: str = "results/decisive", kind: str = "runs") -> dict | None:
+    """The decisive runs' batches in `folder` (sS1-S2.json), merged over their training seeds as
+    `python ledger.py seeds` merges them: the default runs, or (results/decisive/studies/) the
+    studies' runs; None when the folder holds no studies yet."""
     import ledger
     import provenance
 
-    files = sorted((ROOT / "results/decisive").glob("s*.json"), key=lambda p: int(p.stem[1:].split("-")[0]))
+    files = sorted((ROOT / folder).glob("s*.json"), key=lambda p: int(p.stem[1:].split("-")[0]))
     if not files:
-        raise ValueError("results/decisive/: holds no batch yet")
-    results = [(str(f.relative_to(ROOT)), provenance.load(f, "runs")) for f in files]
-    return results[0][1] if len(results) == 1 else ledger.merge_seeds(results)
+        if kind == "studies":
+            return None
+        raise ValueError(f"{folder}/: holds no batch yet")
+    results = [(str(f.relative_to(ROOT)), provenance.load(f, kind)) for f in files]
+    merged = results[0][1] if len(results) == 1 else ledger.merge_seeds(results)
+    if kind == "studies":  # read beside the default runs only if they are comparable with them
+        provenance.require_comparable([("results/decisive", _decisive_merged()), (folder, merged)],
+                                      ("benchmark", "episodes", "protocol", "training", "code"))
+    return merged
 
 
 def _decisive(part: str):
@@ -124,7 +131,9 @@ def _decisive(part: str):
         import report
 
         merged = _decisive_merged()
-        return claims.claims_markdown(merged) if part == "claims" else report.default_run_markdown(merged)
+        if part == "claims":
+            return claims.claims_markdown(merged, _decisive_merged("results/decisive/studies", "studies"))
+        return report.default_run_markdown(merged)
     return make
 
 
