@@ -137,6 +137,16 @@ def _decisive(part: str):
     return make
 
 
+def _decisive_studies() -> str:
+    """The study batches' tables (results/decisive/studies/, merged over their seeds)."""
+    import studies
+
+    merged = _decisive_merged("results/decisive/studies", "studies")
+    if merged is None:
+        raise ValueError("results/decisive/studies/: holds no study batch yet")
+    return studies.markdown(merged)
+
+
 def _claims_figure(path: Path | None = None) -> str:
     """The Claims rows of the merged decisive runs as figures.claims_data gives them; drawn to
     `path` when one is given."""
@@ -183,6 +193,7 @@ SOURCES = {
     "timings": _committed("perf/timings.md"),
     "decisive-claims": _decisive("claims"),
     "decisive": _decisive("tables"),
+    "decisive-studies": _decisive_studies,
     "default-output": _default_output,
 }
 """marker -> the function that makes its section's text from the committed results."""
@@ -221,8 +232,8 @@ if __name__ == "__main__":
             raise SystemExit(1 if differ else 0)
         if args and args[0] == "--update":
             for marker in args[1:] or list(SOURCES):
-                text = check_pasteable(SOURCES[marker](), marker)
                 pages = documents_with(marker)
+                text = check_pasteable(SOURCES[marker](), marker) if pages else ""
                 write_pages({p: replaced(p.read_text(), marker, text, str(p)) for p in pages})
                 print(f"{marker}: {', '.join(str(p.relative_to(ROOT)) for p in pages) or 'on no page'}")
             for name, make in FIGURES.items():  # every figure, redrawn from the committed results
