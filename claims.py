@@ -249,7 +249,7 @@ if __name__ == "__main__":
                              + ", ".join(missing))
         if studies_result:
             provenance.require_comparable([(sys.argv[1], result), (sys.argv[2], studies_result)],
-                                          ("benchmark", "episodes", "protocol", "training", "code"))
+                                          provenance.SAME_RUN)
         print(claims_markdown(result, studies_result), end="")
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None

@@ -31,7 +31,7 @@ def _seed_owners(results: list[tuple[str, dict]]) -> dict[int, str]:
     when two results are not comparable or share a seed."""
     if len(results) < 2:
         raise ValueError("results: expected at least two files to merge")
-    provenance.require_comparable(results, ("benchmark", "episodes", "protocol", "training", "code"))
+    provenance.require_comparable(results, provenance.SAME_RUN)
     seen: dict[int, str] = {}
     for label, res in results:
         for seed in res["config"]["seeds"]:

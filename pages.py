@@ -120,7 +120,7 @@ def _decisive_merged(folder: str = "results/decisive", kind: str = "runs") -> di
     merged = results[0][1] if len(results) == 1 else ledger.merge_seeds(results)
     if kind == "studies":  # read beside the default runs only if they are comparable with them
         provenance.require_comparable([("results/decisive", _decisive_merged()), (folder, merged)],
-                                      ("benchmark", "episodes", "protocol", "training", "code"))
+                                      provenance.SAME_RUN)
     return merged
 
 

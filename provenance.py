@@ -42,6 +42,9 @@ GROUPS = {
     "code": ("provenance.fingerprint",),
     "seeds": ("config.seeds",),
 }
+SAME_RUN = ("benchmark", "episodes", "protocol", "training", "code")
+"""The groups two results on different training seeds must share to be combined (merged seeds, a
+study read beside the default runs)."""
 
 
 def _source_without_docs(path: Path) -> str:
