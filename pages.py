@@ -104,22 +104,35 @@ def _learning_curve() -> str:
     return learning_curve.markdown(files)
 
 
-def _decisive_merged(folder: str = "results/decisive", kind: str = "runs") -> dict | None:
-    """The decisive runs' batches in `folder` (sS1-S2.json), merged over their training seeds as
-    `python ledger.py seeds` merges them: the default runs, or (results/decisive/studies/) the
-    studies' runs; None when the folder holds no studies yet."""
+def _merged_batches(folder: str, kind: str) -> dict | None:
+    """The batches in `folder` (sS1-S2.json, of `kind` "runs" or "studies"), merged over their
+    training seeds as `python ledger.py seeds` merges them; None when the folder holds none."""
     import ledger
     import provenance
 
     files = sorted((ROOT / folder).glob("s*.json"), key=lambda p: int(p.stem[1:].split("-")[0]))
     if not files:
-        if kind == "studies":
-            return None
-        raise ValueError(f"{folder}/: holds no batch yet")
+        return None
     results = [(str(f.relative_to(ROOT)), provenance.load(f, kind)) for f in files]
-    merged = results[0][1] if len(results) == 1 else ledger.merge_seeds(results)
-    if kind == "studies":  # read beside the default runs only if they are comparable with them
-        provenance.require_comparable([("results/decisive", _decisive_merged()), (folder, merged)],
+    return results[0][1] if len(results) == 1 else ledger.merge_seeds(results)
+
+
+def _decisive_merged() -> dict:
+    """The decisive default runs (results/decisive/), merged over their training seeds."""
+    merged = _merged_batches("results/decisive", "runs")
+    if merged is None:
+        raise ValueError("results/decisive/: holds no batch yet")
+    return merged
+
+
+def _decisive_studies_merged(runs: dict) -> dict | None:
+    """The decisive study batches (results/decisive/studies/), merged over their seeds and read
+    only if comparable with the merged default `runs`; None before any study batch."""
+    import provenance
+
+    merged = _merged_batches("results/decisive/studies", "studies")
+    if merged is not None:
+        provenance.require_comparable([("results/decisive", runs), ("results/decisive/studies", merged)],
                                       provenance.SAME_RUN)
     return merged
 
@@ -132,7 +145,7 @@ def _decisive(part: str):
 
         merged = _decisive_merged()
         if part == "claims":
-            return claims.claims_markdown(merged, _decisive_merged("results/decisive/studies", "studies"))
+            return claims.claims_markdown(merged, _decisive_studies_merged(merged))
         return report.default_run_markdown(merged)
     return make
 
@@ -141,7 +154,7 @@ def _decisive_studies() -> str:
     """The study batches' tables (results/decisive/studies/, merged over their seeds)."""
     import studies
 
-    merged = _decisive_merged("results/decisive/studies", "studies")
+    merged = _decisive_studies_merged(_decisive_merged())
     if merged is None:
         raise ValueError("results/decisive/studies/: holds no study batch yet")
     return studies.markdown(merged)
