@@ -160,6 +160,34 @@ def _decisive_studies() -> str:
     return studies.markdown(merged)
 
 
+def _decisive_costs() -> str:
+    """What each committed decisive batch cost, read from its own wall and phase seconds: one row
+    per batch file, the default runs first, then the study batches."""
+    import provenance
+
+    def seconds(s: float) -> str:
+        return f"{s:,.0f} s ({s / 60:,.0f} min)"
+
+    rows = ["| batch | what | training seeds | wall time | training | MoH{3..30} training, per seed |",
+            "| --- | --- | --- | --- | --- | --- |"]
+    for folder, kind in (("results/decisive", "runs"), ("results/decisive/studies", "studies")):
+        for f in sorted((ROOT / folder).glob("s*.json"), key=lambda p: int(p.stem[1:].split("-")[0])):
+            res = provenance.load(f, kind)
+            cfg, phases = res["config"], res.get("phase_seconds") or {}
+            head = f"| `{f.relative_to(ROOT)}` | "
+            tail = f" | {', '.join(str(s) for s in cfg['seeds'])} | {seconds(res['wall_seconds'])} | "
+            if kind == "studies":  # evaluation only, on the checkpoints of the default batch of its seeds
+                rows.append(head + "studies " + ", ".join(f"`{s}`" for s in cfg["study"]) + tail
+                            + "none (the default batch's checkpoints) | — |")
+                continue
+            moh = [phases[k] for k in sorted(phases) if k.startswith("train MoH{3..30} seed")]
+            per_step = ", ".join(f"{s:,.0f} s ({1000 * s / cfg['train_steps']:.0f} ms a step)" for s in moh)
+            rows.append(head + "default runs" + tail + f"{seconds(phases.get('training', 0.0))} | {per_step or '—'} |")
+    if len(rows) == 2:
+        raise ValueError("results/decisive/: holds no batch yet")
+    return "\n".join(rows)
+
+
 def _claims_figure(path: Path | None = None) -> str:
     """The Claims rows of the merged decisive runs as figures.claims_data gives them; drawn to
     `path` when one is given."""
@@ -207,6 +235,7 @@ SOURCES = {
     "decisive-claims": _decisive("claims"),
     "decisive": _decisive("tables"),
     "decisive-studies": _decisive_studies,
+    "decisive-costs": _decisive_costs,
     "default-output": _default_output,
 }
 """marker -> the function that makes its section's text from the committed results."""
@@ -249,9 +278,14 @@ if __name__ == "__main__":
                 text = check_pasteable(SOURCES[marker](), marker) if pages else ""
                 write_pages({p: replaced(p.read_text(), marker, text, str(p)) for p in pages})
                 print(f"{marker}: {', '.join(str(p.relative_to(ROOT)) for p in pages) or 'on no page'}")
-            for name, make in FIGURES.items():  # every figure, redrawn from the committed results
-                make(ROOT / name)
-                print(f"{name}: redrawn")
+            import figures
+
+            for name, make in FIGURES.items():  # a figure whose numbers changed, redrawn from the committed results
+                if figures.plotted_data(ROOT / name) == make():
+                    print(f"{name}: unchanged")
+                else:
+                    make(ROOT / name)
+                    print(f"{name}: redrawn")
             raise SystemExit(0)
         if len(args) != 2:
             raise SystemExit("usage: python pages.py MARKER FILE  (pastes FILE between the markers, in README.md or "
