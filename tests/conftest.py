@@ -34,9 +34,14 @@ def quick_runs(tmp_path_factory):
     (both / "checkpoints").mkdir(parents=True)
     for stray in (both / ".results.json.abc123.tmp", both / "checkpoints" / ".flow-H10-seed0.pt.xyz.tmp"):
         stray.write_bytes(b"")
-    proc = subprocess.run([sys.executable, "train_toy.py", "--quick", "--seeds", "0", "1", "--out", str(both)],
-                          cwd=Path(__file__).parents[1], capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    (both / "stdout.txt").write_text(proc.stdout)
-    tt.main(["--quick", "--jobs", "1", "--seeds", "1", "--out", str(root / "one")])
+    # the two runs overlap: the subprocess's serial phases leave a core to the in-process run
+    proc = subprocess.Popen([sys.executable, "train_toy.py", "--quick", "--seeds", "0", "1", "--out", str(both)],
+                            cwd=Path(__file__).parents[1], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        tt.main(["--quick", "--jobs", "1", "--seeds", "1", "--out", str(root / "one")])
+        stdout, stderr = proc.communicate(timeout=300)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, stderr[-2000:]
+    (both / "stdout.txt").write_text(stdout)
     return {name: root / name for name in ("both", "one")}

@@ -181,15 +181,6 @@ def test_every_study_policy_has_a_distinct_checkpoint_name():
         assert all(tt.SPECS[n]["horizons"] for n, _ in tt.studies.needs(study)), study
 
 
-@pytest.mark.parametrize("args, message", [(["--train-steps", "-1"], "--train-steps"),
-                                           (["--objective", "ppo"], "--objective"),
-                                           (["--seeds", "1", "1"], "--seeds")])
-def test_a_bad_flag_value_gives_a_one_line_error(args, message):
-    proc = subprocess.run([sys.executable, "train_toy.py", *args], cwd=ROOT, capture_output=True, text=True)
-    assert proc.returncode == 2 and message in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
-
-
 def test_an_unknown_flag_is_an_error():
     with pytest.raises(SystemExit):
         tt.parse_config(["--trian-steps", "5"])
@@ -247,12 +238,18 @@ def test_every_study_runs_in_quick_mode_and_writes_its_table(tmp_path, monkeypat
     assert all(row["verdict"] in tt.claims.paired.VERDICTS for row in decided.values())
 
 
-def test_an_unknown_study_is_a_one_line_error():
+def test_an_unknown_study_is_a_one_line_error_from_the_command_line_itself():
+    """End to end, as a user meets it: the process exits 2 with one line and no traceback (the
+    other flags' errors are checked in-process below, through the same path)."""
     proc = subprocess.run([sys.executable, "train_toy.py", "--study", "nope"], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 2 and "--study" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in proc.stderr
 
 
 @pytest.mark.parametrize("args, message", [
+    (["--train-steps", "-1"], "--train-steps"),
+    (["--objective", "ppo"], "--objective"),
+    (["--seeds", "1", "1"], "--seeds"),
     (["--dynamic-n", "40"], "--dynamic-n: expected at most 30"),
     (["--dynamic-m", "11"], "--dynamic-m: expected at most 10"),
     (["--n-exec", "11"], "--n-exec: expected at most 10"),
