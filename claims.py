@@ -131,6 +131,8 @@ def evidence_needed(runs: list[dict], tasks: list[str], row: dict, half_width: f
     say = lambda plan: ("over 100 seeds" if plan is None else  # noqa: E731
                         f"{plan[0]} seeds" + ("" if plan[1] == a.shape[1] else f" × {plan[1]} episodes"))
     low, mid, high = paired.plan_range(a, b, half_width)
+    if low == mid:  # the seed variance's estimate is at (or near) its floor of 0: its range moves the plan up only
+        return f"{say(mid)} (95 % range of the seed variance: no fewer, up to {say(high)})"
     return f"{say(mid)} (95 % range of the seed variance: {say(low)} to {say(high)})"
 
 

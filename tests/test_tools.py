@@ -11,6 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import claims
@@ -392,3 +393,20 @@ def test_a_run_refuses_settings_it_cannot_report_or_would_ignore(args, message, 
         tt.main([*args, "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
     assert stop.value.code == 2 and message in err and err.count("\n") == 1, err
+
+
+def test_a_sized_row_whose_seed_variance_is_estimated_at_zero_says_its_plan_can_only_grow():
+    """Three seeds of the same coin against a policy that always fails: the seeds' mean square is
+    below the residual's, the seed variance's estimate is 0, and the plan's low end is the plan
+    itself; the page says so instead of printing one plan twice as a range."""
+    coin = (np.random.default_rng(0).random((3, 400)) < 0.5).astype(int)
+    runs = [{"name": name, "seed": s, "outcomes": {"reach": (coin[s] if name == "A" else 0 * coin[s]).tolist()}}
+            for name in ("A", "B") for s in range(3)]
+    said = claims.evidence_needed(runs, ["reach"], {"a": "A", "b": "B", "task": "reach", "verdict": "undecided"},
+                                  half_width=0.05)
+    assert "no fewer, up to" in said and said.count("seeds") >= 2, said
+    spread = np.stack([coin[0], coin[1] * 0, coin[2]])  # seeds that disagree: an estimate above 0, a two-sided range
+    runs = [{**r, "outcomes": {"reach": spread[r["seed"]].tolist()}} if r["name"] == "A" else r for r in runs]
+    said = claims.evidence_needed(runs, ["reach"], {"a": "A", "b": "B", "task": "reach", "verdict": "undecided"},
+                                  half_width=0.05)
+    assert "no fewer" not in said and " to " in said, said
