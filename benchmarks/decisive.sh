@@ -6,13 +6,20 @@
 #   git worktree add /tmp/decisive 0452275          # the commit of results/decisive/s0-1.json
 #   benchmarks/decisive.sh /tmp/decisive "2 3" "4 5"  # then copy runs/decisive-sS1-S2/results.json to
 #                                                     # results/decisive/sS1-S2.json and run pages.py --update
+#
+# With STUDY set, each batch runs those studies instead (`--study $STUDY`), reusing the default
+# batches' checkpoints where a study needs a default policy, into runs/decisive-studies-sS1-S2
+# (copied to results/decisive/studies/sS1-S2.json):
+#
+#   STUDY="ate l1-error" benchmarks/decisive.sh /tmp/decisive "6"
 set -euo pipefail
 wt=$1; shift
 root=$(cd "$(dirname "$0")/.." && pwd)
 mkdir -p "$root/runs"
 for batch in "$@"; do
-  name=decisive-s${batch// /-}
-  (cd "$wt" && "$root/.venv/bin/python" train_toy.py --preset plateau --seeds $batch --eval-seed 300000 \
-     --episodes-per-task 200 --ckpt-dir "$root/runs/decisive-checkpoints" --out "$root/runs/$name") \
-     > "$root/runs/$name.log" 2>&1
+  if [ -n "${STUDY:-}" ]; then name=decisive-studies-s${batch// /-}; study=(--study $STUDY)
+  else name=decisive-s${batch// /-}; study=(); fi
+  (cd "$wt" && "$root/.venv/bin/python" train_toy.py --preset plateau "${study[@]}" --seeds $batch \
+     --eval-seed 300000 --episodes-per-task 200 --ckpt-dir "$root/runs/decisive-checkpoints" \
+     --out "$root/runs/$name") > "$root/runs/$name.log" 2>&1
 done
