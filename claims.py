@@ -204,10 +204,20 @@ def best_single_at(runs: list[dict], point: str) -> str:
     return max(singles, key=lambda h: np.mean([r["avg_success"] for r in runs if r["name"] == f"{h} at {point}"]))
 
 
-def claims_markdown(result: dict, studies_result: dict | None = None) -> str:
+def claims_markdown(result: dict, studies_result: dict | list[dict] | None = None) -> str:
     """The Claims table: the paper's claim, its number, ours with the 95% interval, the verdict,
     and, for an undecided row, the evidence (seeds, episodes) an interval of +-delta/2 would take.
-    `studies_result` is a `--study` run's results.json on the same episodes and config."""
+    `studies_result` is a `--study` run's results.json on the same episodes and config, or a list
+    of them (studies run apart, on seeds of their own; no claim may be decided by two of them)."""
+    groups = [] if not studies_result else [studies_result] if isinstance(studies_result, dict) else studies_result
+    decided, seeds_of = {}, []
+    for group in groups:
+        rows = study_claims(group["studies"])
+        if set(rows) & set(decided):
+            raise ValueError(f"studies_result: {sorted(set(rows) & set(decided))} decided by two study results")
+        decided.update(rows)
+        if rows:
+            seeds_of.append((sorted(rows), group["config"]))
     cfg = result["config"]
     delta = 100 * paired.MARGIN
     lines = ["| | claim | paper | ours: a − b, points [95% interval] | verdict | seeds for ±"
@@ -216,7 +226,6 @@ def claims_markdown(result: dict, studies_result: dict | None = None) -> str:
         ours = f"{row['a']} − {row['b']} on {row['task']}: {_pts(row)}"
         lines.append(f"| {row['id']} | {row['claim']} | {row['paper']} | {ours} | **{row['verdict']}** | "
                      f"{evidence_needed(result['runs'], result['tasks'], row)} |")
-    decided = study_claims(studies_result["studies"] if studies_result else {})
     for cid, claim, study, paper in STUDY_CLAIMS:
         row = decided.get(cid)
         lines.append(f"| {cid} | {claim} | {paper} | {row['ours']} | **{row['verdict']}** | — |" if row else
@@ -224,12 +233,10 @@ def claims_markdown(result: dict, studies_result: dict | None = None) -> str:
 
     def spread(c: dict) -> str:
         seeds = c["seeds"]
-        return (f"training seed {seeds}, episodes only" if len(seeds) == 1
+        return (f"training seed {seeds[0]}, episodes only" if len(seeds) == 1
                 else f"{len(seeds)} training seeds ({seeds[0]}–{seeds[-1]}) and the episodes")
 
-    source = f"C1–C4: {spread(cfg)}"
-    if studies_result:
-        source += f"; C5–C8: {spread(studies_result['config'])}"
+    source = "; ".join([f"C1–C4: {spread(cfg)}"] + [f"{', '.join(ids)}: {spread(c)}" for ids, c in seeds_of])
     return ("\n".join(lines) + f"\n\n{cfg['episodes_per_task']} episodes per task from seed {cfg['eval_seed']}; "
             f"intervals over {source} (`paired.py`); δ = {delta:.0f} points: **level** means the interval lies "
             "inside ±δ (for C5's last part, equality is the claim). These are the pre-named primary comparisons; "

@@ -125,16 +125,24 @@ def _decisive_merged() -> dict:
     return merged
 
 
-def _decisive_studies_merged(runs: dict) -> dict | None:
-    """The decisive study batches (results/decisive/studies/), merged over their seeds and read
-    only if comparable with the merged default `runs`; None before any study batch."""
+def _study_folders() -> list[str]:
+    """results/decisive/studies/ (C6, C7) and each results/decisive/studies-NAME/ (a study run in
+    batches of its own: C8 `regression`, C5 `ablations`), in name order."""
+    return sorted(str(p.relative_to(ROOT)) for p in (ROOT / "results/decisive").glob("studies*") if p.is_dir())
+
+
+def _decisive_studies_merged(runs: dict) -> list[dict]:
+    """Each folder of study batches, merged over its seeds and read only if comparable with the
+    merged default `runs`; [] before any study batch."""
     import provenance
 
-    merged = _merged_batches("results/decisive/studies", "studies")
-    if merged is not None:
-        provenance.require_comparable([("results/decisive", runs), ("results/decisive/studies", merged)],
-                                      provenance.SAME_RUN)
-    return merged
+    groups = []
+    for folder in _study_folders():
+        merged = _merged_batches(folder, "studies")
+        if merged is not None:
+            provenance.require_comparable([("results/decisive", runs), (folder, merged)], provenance.SAME_RUN)
+            groups.append(merged)
+    return groups
 
 
 def _decisive(part: str):
@@ -154,10 +162,10 @@ def _decisive_studies() -> str:
     """The study batches' tables (results/decisive/studies/, merged over their seeds)."""
     import studies
 
-    merged = _decisive_studies_merged(_decisive_merged())
-    if merged is None:
+    groups = _decisive_studies_merged(_decisive_merged())
+    if not groups:
         raise ValueError("results/decisive/studies/: holds no study batch yet")
-    return studies.markdown(merged)
+    return "\n\n".join(studies.markdown(merged).strip() for merged in groups)
 
 
 def _decisive_costs() -> str:
@@ -170,7 +178,7 @@ def _decisive_costs() -> str:
 
     rows = ["| batch | what | training seeds | wall time | training | MoH{3..30} training, per seed |",
             "| --- | --- | --- | --- | --- | --- |"]
-    for folder, kind in (("results/decisive", "runs"), ("results/decisive/studies", "studies")):
+    for folder, kind in [("results/decisive", "runs")] + [(folder, "studies") for folder in _study_folders()]:
         for f in sorted((ROOT / folder).glob("s*.json"), key=lambda p: int(p.stem[1:].split("-")[0])):
             res = provenance.load(f, kind)
             cfg, phases = res["config"], res.get("phase_seconds") or {}

@@ -8,16 +8,18 @@
 #                                                     # results/decisive/sS1-S2.json and run pages.py --update
 #
 # With STUDY set, each batch runs those studies instead (`--study $STUDY`), reusing the default
-# batches' checkpoints where a study needs a default policy, into runs/decisive-studies-sS1-S2
-# (copied to results/decisive/studies/sS1-S2.json):
+# batches' checkpoints where a study needs a default policy, into runs/decisive-STUDY-sS1-S2
+# (spaces as dashes), copied to results/decisive/studies/sS1-S2.json for "ate l1-error" (C6, C7)
+# and to results/decisive/studies-STUDY/sS1-S2.json for a study batched on its own (C8, C5):
 #
 #   STUDY="ate l1-error" benchmarks/decisive.sh /tmp/decisive "6"
+#   STUDY=regression benchmarks/decisive.sh /tmp/decisive "2 3" "4 5" "6"
 set -euo pipefail
 wt=$1; shift
 root=$(cd "$(dirname "$0")/.." && pwd)
 mkdir -p "$root/runs"
 for batch in "$@"; do
-  if [ -n "${STUDY:-}" ]; then name=decisive-studies-s${batch// /-}; study=(--study $STUDY)
+  if [ -n "${STUDY:-}" ]; then name=decisive-${STUDY// /-}-s${batch// /-}; study=(--study $STUDY)
   else name=decisive-s${batch// /-}; study=(); fi
   (cd "$wt" && "$root/.venv/bin/python" train_toy.py --preset plateau "${study[@]}" --seeds $batch \
      --eval-seed 300000 --episodes-per-task 200 --ckpt-dir "$root/runs/decisive-checkpoints" \

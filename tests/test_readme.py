@@ -67,13 +67,16 @@ def test_every_section_made_from_committed_results_matches_them():
 
 
 def test_the_costs_table_names_every_committed_decisive_batch_with_its_own_wall_time():
-    """Each batch file of results/decisive/ (and of its studies/) has one row, whose wall time is
+    """Each batch file of results/decisive/ (and of its studies*/ folders) has one row, whose wall time is
     the file's own `wall_seconds`: a cost on the pages is read, not typed."""
     import pages
     import provenance
 
     table = pages._decisive_costs()
-    for folder, kind in (("results/decisive", "runs"), ("results/decisive/studies", "studies")):
+    folders = [("results/decisive", "runs")] + [(f"results/decisive/{p.name}", "studies")
+                                                for p in (ROOT / "results/decisive").glob("studies*")]
+    assert ("results/decisive/studies", "studies") in folders
+    for folder, kind in folders:
         for f in (ROOT / folder).glob("s*.json"):
             row = [line for line in table.splitlines() if f"`{f.relative_to(ROOT)}`" in line]
             assert len(row) == 1, f

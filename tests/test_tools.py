@@ -410,3 +410,26 @@ def test_a_sized_row_whose_seed_variance_is_estimated_at_zero_says_its_plan_can_
     said = claims.evidence_needed(runs, ["reach"], {"a": "A", "b": "B", "task": "reach", "verdict": "undecided"},
                                   half_width=0.05)
     assert "no fewer" not in said and " to " in said, said
+
+
+def test_claims_read_studies_run_apart_each_on_its_own_seeds_and_never_one_claim_twice():
+    """C6 from an `ate` batch of seeds 2-3 and C8 from a `regression` batch of seeds 4-6: the
+    table decides both and its note names each claim's own seeds; two results deciding C6 are refused."""
+    import provenance
+
+    res = provenance.load(Path(claims.__file__).parent / "results/decisive/s0-1.json", "runs")
+    rng = np.random.default_rng(0)
+
+    def runs_of(names, seeds):
+        return [{"name": n, "seed": s, "outcomes": {t: (rng.random(20) < 0.7).astype(int).tolist() for t in res["tasks"]}}
+                for n in names for s in seeds]
+    ate = {"config": {"seeds": [2, 3]}, "studies": {"ate": {"runs": runs_of(["baseline H=30 + ATE", "baseline H=30"], [2, 3])}}}
+    reg = {"config": {"seeds": [4, 5, 6]},
+           "studies": {"regression": {"runs": runs_of(["pi_reg MoH{3..30}", "pi_reg H=10", "pi_reg H=30"], [4, 5, 6])}}}
+    md = claims.claims_markdown(res, [ate, reg])
+    assert "C6: 2 training seeds (2–3)" in md and "C8: 3 training seeds (4–6)" in md, md[-400:]
+    rows = {line.split(" | ")[0].strip("| "): line for line in md.splitlines() if line.startswith("| C")}
+    assert "pi_reg MoH{3..30} − pi_reg H=10" in rows["C8"] and "H=30 + ATE − H=30" in rows["C6"]
+    assert "not decided by this run" in rows["C5"]
+    with pytest.raises(ValueError, match=r"studies_result: \['C6'\] decided by two"):
+        claims.claims_markdown(res, [ate, ate])
