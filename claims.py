@@ -246,19 +246,19 @@ def claims_markdown(result: dict, studies_result: dict | list[dict] | None = Non
 if __name__ == "__main__":
     import sys
 
-    if len(sys.argv) not in (2, 3):
-        raise SystemExit("usage: python claims.py RESULTS_JSON [STUDIES_JSON]  (a default run's results.json and, "
-                         "for C5-C8, a --study run's with the same config and episodes; prints the Claims table)")
+    if len(sys.argv) < 2:
+        raise SystemExit("usage: python claims.py RESULTS_JSON [STUDIES_JSON ...]  (a default run's results.json "
+                         "and, for C5-C9, --study runs' with the same config and episodes, each deciding claims "
+                         "of its own; prints the Claims table)")
     try:
         result = provenance.load(sys.argv[1], "runs")
-        studies_result = provenance.load(sys.argv[2], "studies") if len(sys.argv) == 3 else None
+        studies_results = [provenance.load(f, "studies") for f in sys.argv[2:]]
         missing = missing_for_claims(result)
         if missing:
             raise ValueError(f"{sys.argv[1]}: C1-C4 need the default run's policies on the toy's tasks; it lacks "
                              + ", ".join(missing))
-        if studies_result:
-            provenance.require_comparable([(sys.argv[1], result), (sys.argv[2], studies_result)],
-                                          provenance.SAME_RUN)
-        print(claims_markdown(result, studies_result), end="")
+        for f, studies_result in zip(sys.argv[2:], studies_results):
+            provenance.require_comparable([(sys.argv[1], result), (f, studies_result)], provenance.SAME_RUN)
+        print(claims_markdown(result, studies_results), end="")
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
