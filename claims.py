@@ -204,17 +204,16 @@ def best_single_at(runs: list[dict], point: str) -> str:
     return max(singles, key=lambda h: np.mean([r["avg_success"] for r in runs if r["name"] == f"{h} at {point}"]))
 
 
-def claims_markdown(result: dict, studies_result: dict | list[dict] | None = None) -> str:
+def claims_markdown(result: dict, studies_results: list[dict] = ()) -> str:
     """The Claims table: the paper's claim, its number, ours with the 95% interval, the verdict,
     and, for an undecided row, the evidence (seeds, episodes) an interval of +-delta/2 would take.
-    `studies_result` is a `--study` run's results.json on the same episodes and config, or a list
-    of them (studies run apart, on seeds of their own; no claim may be decided by two of them)."""
-    groups = [] if not studies_result else [studies_result] if isinstance(studies_result, dict) else studies_result
+    `studies_results` are `--study` runs' results.json on the same episodes and config, each on
+    training seeds of its own (studies run apart); no claim may be decided by two of them."""
     decided, seeds_of = {}, []
-    for group in groups:
+    for group in studies_results:
         rows = study_claims(group["studies"])
         if set(rows) & set(decided):
-            raise ValueError(f"studies_result: {sorted(set(rows) & set(decided))} decided by two study results")
+            raise ValueError(f"studies_results: {sorted(set(rows) & set(decided))} decided by two study results")
         decided.update(rows)
         if rows:
             seeds_of.append((sorted(rows), group["config"]))

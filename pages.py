@@ -104,13 +104,18 @@ def _learning_curve() -> str:
     return learning_curve.markdown(files)
 
 
+def _batch_files(folder: str) -> list[Path]:
+    """The batch files sS1-S2.json (or sS.json) of `folder`, in the order of their first seed."""
+    return sorted((ROOT / folder).glob("s*.json"), key=lambda p: int(p.stem[1:].split("-")[0]))
+
+
 def _merged_batches(folder: str, kind: str) -> dict | None:
     """The batches in `folder` (sS1-S2.json, of `kind` "runs" or "studies"), merged over their
     training seeds as `python ledger.py seeds` merges them; None when the folder holds none."""
     import ledger
     import provenance
 
-    files = sorted((ROOT / folder).glob("s*.json"), key=lambda p: int(p.stem[1:].split("-")[0]))
+    files = _batch_files(folder)
     if not files:
         return None
     results = [(str(f.relative_to(ROOT)), provenance.load(f, kind)) for f in files]
@@ -159,7 +164,7 @@ def _decisive(part: str):
 
 
 def _decisive_studies() -> str:
-    """The study batches' tables (results/decisive/studies/, merged over their seeds)."""
+    """The study batches' tables, each study folder merged over its seeds (`_study_folders`)."""
     import studies
 
     groups = _decisive_studies_merged(_decisive_merged())
@@ -179,7 +184,7 @@ def _decisive_costs() -> str:
     rows = ["| batch | what | training seeds | wall time | training | MoH{3..30} training, per seed |",
             "| --- | --- | --- | --- | --- | --- |"]
     for folder, kind in [("results/decisive", "runs")] + [(folder, "studies") for folder in _study_folders()]:
-        for f in sorted((ROOT / folder).glob("s*.json"), key=lambda p: int(p.stem[1:].split("-")[0])):
+        for f in _batch_files(folder):
             res = provenance.load(f, kind)
             cfg, phases = res["config"], res.get("phase_seconds") or {}
             head = f"| `{f.relative_to(ROOT)}` | "

@@ -431,5 +431,5 @@ def test_claims_read_studies_run_apart_each_on_its_own_seeds_and_never_one_claim
     rows = {line.split(" | ")[0].strip("| "): line for line in md.splitlines() if line.startswith("| C")}
     assert "pi_reg MoH{3..30} − pi_reg H=10" in rows["C8"] and "H=30 + ATE − H=30" in rows["C6"]
     assert "not decided by this run" in rows["C5"]
-    with pytest.raises(ValueError, match=r"studies_result: \['C6'\] decided by two"):
+    with pytest.raises(ValueError, match=r"studies_results: \['C6'\] decided by two"):
         claims.claims_markdown(res, [ate, ate])
