@@ -189,16 +189,31 @@ def _decisive_costs() -> str:
             cfg, phases = res["config"], res.get("phase_seconds") or {}
             head = f"| `{f.relative_to(ROOT)}` | "
             tail = f" | {', '.join(str(s) for s in cfg['seeds'])} | {seconds(res['wall_seconds'])} | "
-            if kind == "studies":  # evaluation only, on the checkpoints of the default batch of its seeds
+            if kind == "studies":  # a study file keeps its wall time only, not its phases
+                own = _study_trains(cfg)
                 rows.append(head + "studies " + ", ".join(f"`{s}`" for s in cfg["study"]) + tail
-                            + "none (the default batch's checkpoints) | — |")
+                            + (f"its own {own} policies a seed, inside the wall time | — |" if own
+                               else "none (the default batch's checkpoints) | — |"))
                 continue
             moh = [phases[k] for k in sorted(phases) if k.startswith("train MoH{3..30} seed")]
             per_step = ", ".join(f"{s:,.0f} s ({1000 * s / cfg['train_steps']:.0f} ms a step)" for s in moh)
-            rows.append(head + "default runs" + tail + f"{seconds(phases.get('training', 0.0))} | {per_step or '—'} |")
+            reused = res.get("checkpoints_reused", 0)
+            what = "default runs" + (f" ({reused} of {reused + res['policies_trained']} policies trained before it"
+                                     " and loaded: not in its times)" if reused else "")
+            rows.append(head + what + tail + f"{seconds(phases.get('training', 0.0))} | {per_step or '—'} |")
     if len(rows) == 2:
         raise ValueError("results/decisive/: holds no batch yet")
     return "\n".join(rows)
+
+
+def _study_trains(cfg: dict) -> int:
+    """How many policies a seed a study batch trains itself: those its studies need that are not
+    default policies of flow (a default one comes from the default batch's checkpoints)."""
+    import studies
+
+    own = {name for study in cfg["study"] for name, objective in studies.needs(study)
+           if objective is not None or name not in cfg["policies"]}
+    return len(own)
 
 
 def _claims_figure(path: Path | None = None) -> str:

@@ -81,3 +81,17 @@ def test_the_costs_table_names_every_committed_decisive_batch_with_its_own_wall_
             row = [line for line in table.splitlines() if f"`{f.relative_to(ROOT)}`" in line]
             assert len(row) == 1, f
             assert f"{provenance.load(f, kind)['wall_seconds']:,.0f} s" in row[0], f
+
+
+def test_a_cost_row_says_which_policies_its_batch_did_not_train_in_its_own_time():
+    """A study batch that trains policies of its own (π_reg for C8, the ablations for C5) is not
+    labelled as one that only loaded the default batch's checkpoints; a default batch that loaded
+    checkpoints trained elsewhere says how many, since its wall time leaves them out."""
+    import pages
+
+    default = ["H=10", "H=20", "H=30", "MoH{10,20,30}", "MoH{3..30}"]
+    assert pages._study_trains({"study": ["ate", "l1-error"], "policies": default}) == 0
+    assert pages._study_trains({"study": ["regression"], "policies": default}) == 3
+    assert pages._study_trains({"study": ["ablations"], "policies": default}) == 4
+    row = [line for line in pages._decisive_costs().splitlines() if "`results/decisive/s8-9.json`" in line]
+    assert "8 of 10 policies trained before it and loaded" in row[0]
