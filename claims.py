@@ -97,8 +97,9 @@ def _best_single(runs: list[dict], n_exec: int) -> str:
     return max(sorted(singles), key=lambda n: np.mean([r["avg_success"] for r in runs if r["name"] == n]))
 
 
-def default_claims(result: dict) -> list[dict]:
-    """C1-C4 decided on a default run's results.json (any number of training seeds)."""
+def default_claims(result: dict, task_of: dict | None = None) -> list[dict]:
+    """C1-C4 decided on a default run's results.json (any number of training seeds); `task_of`
+    maps the toy's tasks that C1 names to this benchmark's (the mazes: `MAZE_TASKS`)."""
     runs, tasks, rows, n_exec = result["runs"], result["tasks"], [], result["config"]["n_exec"]
     dynamic = [r for r in runs if r["execution"] == "dynamic"]
     throughput = lambda name: np.mean([r["throughput"] for r in runs if r["name"] == name])  # noqa: E731
@@ -109,6 +110,7 @@ def default_claims(result: dict) -> list[dict]:
             r_max = max(r["r"] for r in dynamic)
             a = next(r["name"] for r in dynamic if r["r"] == r_max)
             claim = f"{claim} (throughput {throughput(a):.1f} against {throughput(b):.0f})"
+        task = (task_of or {}).get(task, task)
         (c,) = paired.compare(runs, a, b, tasks, only=[task])
         rows.append({"id": cid, "claim": claim, "paper": paper, "kind": kind, "sign": sign, **c,
                      "verdict": paired.verdict(c["ci95"], sign, kind)})
@@ -204,6 +206,49 @@ def best_single_at(runs: list[dict], point: str) -> str:
     return max(singles, key=lambda h: np.mean([r["avg_success"] for r in runs if r["name"] == f"{h} at {point}"]))
 
 
+def _header() -> list[str]:
+    return ["| | claim | paper | ours: a − b, points [95% interval] | verdict | seeds for ±"
+            f"{100 * paired.MARGIN / 2:.0f} point |", "| --- | --- | --- | --- | --- | --- |"]
+
+
+def _default_lines(result: dict, task_of: dict | None = None) -> list[str]:
+    out = []
+    for row in default_claims(result, task_of):
+        ours = f"{row['a']} − {row['b']} on {row['task']}: {_pts(row)}"
+        out.append(f"| {row['id']} | {row['claim']} | {row['paper']} | {ours} | **{row['verdict']}** | "
+                   f"{evidence_needed(result['runs'], result['tasks'], row)} |")
+    return out
+
+
+def _spread(cfg: dict) -> str:
+    seeds = cfg["seeds"]
+    return (f"training seed {seeds[0]}, episodes only" if len(seeds) == 1
+            else f"{len(seeds)} training seeds ({seeds[0]}–{seeds[-1]}) and the episodes")
+
+
+# PointMaze's Claims table (fixed 2026-12-18, before any maze run of the plateau recipe; docs/decisions.md):
+# C1-C4 on Medium and Large joined (`ledger.merge_tasks`), C1a on the shorter maze, C1b on the longer,
+# C2-C4b on the average over the two mazes.
+MAZE_TASKS = {"reach": "Medium", "push-park": "Large"}
+
+
+def maze_claims_markdown(result: dict | None, missing: list[str] = ()) -> str:
+    """C1-C4 on PointMaze: `result` holds Medium and Large joined (runs, tasks, config); None with
+    `missing` (what is not in yet) gives the table as one row saying so."""
+    lines = _header()
+    if result is None:
+        lines.append("| C1–C4 | the toy's C1a–C4b, C1a on Medium and C1b on Large | as the toy's | not run yet | — | — |")
+        return ("\n".join(lines) + "\n\nPointMaze Medium and Large, read once both are in; no batch yet in "
+                + ", ".join(missing) + ".\n")
+    if sorted(result["tasks"]) != sorted(MAZE_TASKS.values()):
+        raise ValueError(f"result: expected the mazes {sorted(MAZE_TASKS.values())} joined, got tasks {result['tasks']}")
+    cfg = result["config"]
+    lines += _default_lines(result, MAZE_TASKS)
+    return ("\n".join(lines) + f"\n\nPointMaze Medium and Large, {cfg['episodes_per_task']} episodes per maze from "
+            f"seed {cfg['eval_seed']}; C1a on the shorter maze, C1b on the longer, the rest on the average over the "
+            f"two; intervals over {_spread(cfg)} (`paired.py`); δ = {100 * paired.MARGIN:.0f} points, as the toy's.\n")
+
+
 def claims_markdown(result: dict, studies_results: list[dict] = ()) -> str:
     """The Claims table: the paper's claim, its number, ours with the 95% interval, the verdict,
     and, for an undecided row, the evidence (seeds, episodes) an interval of +-delta/2 would take.
@@ -219,23 +264,13 @@ def claims_markdown(result: dict, studies_results: list[dict] = ()) -> str:
             seeds_of.append((sorted(rows), group["config"]))
     cfg = result["config"]
     delta = 100 * paired.MARGIN
-    lines = ["| | claim | paper | ours: a − b, points [95% interval] | verdict | seeds for ±"
-             f"{delta / 2:.0f} point |", "| --- | --- | --- | --- | --- | --- |"]
-    for row in default_claims(result):
-        ours = f"{row['a']} − {row['b']} on {row['task']}: {_pts(row)}"
-        lines.append(f"| {row['id']} | {row['claim']} | {row['paper']} | {ours} | **{row['verdict']}** | "
-                     f"{evidence_needed(result['runs'], result['tasks'], row)} |")
+    lines = _header() + _default_lines(result)
     for cid, claim, study, paper in STUDY_CLAIMS:
         row = decided.get(cid)
         lines.append(f"| {cid} | {claim} | {paper} | {row['ours']} | **{row['verdict']}** | — |" if row else
                      f"| {cid} | {claim} | {paper} | not decided by this run: `--study {study}` | — | — |")
 
-    def spread(c: dict) -> str:
-        seeds = c["seeds"]
-        return (f"training seed {seeds[0]}, episodes only" if len(seeds) == 1
-                else f"{len(seeds)} training seeds ({seeds[0]}–{seeds[-1]}) and the episodes")
-
-    source = "; ".join([f"C1–C4: {spread(cfg)}"] + [f"{', '.join(ids)}: {spread(c)}" for ids, c in seeds_of])
+    source = "; ".join([f"C1–C4: {_spread(cfg)}"] + [f"{', '.join(ids)}: {_spread(c)}" for ids, c in seeds_of])
     return ("\n".join(lines) + f"\n\n{cfg['episodes_per_task']} episodes per task from seed {cfg['eval_seed']}; "
             f"intervals over {source} (`paired.py`); δ = {delta:.0f} points: **level** means the interval lies "
             "inside ±δ (for C5's last part, equality is the claim). These are the pre-named primary comparisons; "

@@ -173,6 +173,47 @@ def _decisive_studies() -> str:
     return "\n\n".join(studies.markdown(merged).strip() for merged in groups)
 
 
+MAZES = "results/decisive/mazes"  # one folder per maze (Medium/, Large/), each of seed batches sS1-S2.json
+
+
+def _decisive_mazes() -> dict[str, dict]:
+    """maze -> its batches merged over their training seeds, for each maze folder that holds one;
+    Medium and Large first (`claims.MAZE_TASKS`: the shorter maze first), then any other by name."""
+    import claims
+
+    order = list(claims.MAZE_TASKS.values())
+    folders = sorted((p for p in (ROOT / MAZES).glob("*") if p.is_dir()),
+                     key=lambda p: (order.index(p.name) if p.name in order else len(order), p.name))
+    merged = {f.name: _merged_batches(str(f.relative_to(ROOT)), "runs") for f in folders}
+    return {maze: res for maze, res in merged.items() if res is not None}
+
+
+def _maze_claims() -> str:
+    """PointMaze's Claims table (`claims.maze_claims_markdown`) on Medium and Large joined."""
+    import claims
+    import ledger
+
+    mazes, want = _decisive_mazes(), list(claims.MAZE_TASKS.values())
+    missing = [f"{MAZES}/{m}/" for m in want if m not in mazes]
+    if missing:
+        return claims.maze_claims_markdown(None, missing)
+    runs, tasks = ledger.merge_tasks([(m, mazes[m]) for m in want])
+    return claims.maze_claims_markdown({"runs": runs, "tasks": tasks, "config": mazes[want[0]]["config"]})
+
+
+def _maze_tables() -> str:
+    """The mazes' tables: joined over the mazes once two are in, one maze's own before that."""
+    import ledger
+    import report
+
+    mazes = _decisive_mazes()
+    if not mazes:
+        return "| maze | batches |\n| --- | --- |\n" + "".join(f"| {m} | none yet |\n" for m in ("Medium", "Large"))
+    if len(mazes) == 1:
+        return report.default_run_markdown(next(iter(mazes.values())))
+    return ledger.tasks_markdown(list(mazes.items()))
+
+
 def _decisive_costs() -> str:
     """What each committed decisive batch cost, read from its own wall and phase seconds: one row
     per batch file, the default runs first, then the study batches."""
@@ -183,7 +224,8 @@ def _decisive_costs() -> str:
 
     rows = ["| batch | what | training seeds | wall time | training | MoH{3..30} training, per seed |",
             "| --- | --- | --- | --- | --- | --- |"]
-    for folder, kind in [("results/decisive", "runs")] + [(folder, "studies") for folder in _study_folders()]:
+    mazes = [(f"{MAZES}/{maze}", "runs") for maze in _decisive_mazes()]
+    for folder, kind in [("results/decisive", "runs"), *mazes] + [(folder, "studies") for folder in _study_folders()]:
         for f in _batch_files(folder):
             res = provenance.load(f, kind)
             cfg, phases = res["config"], res.get("phase_seconds") or {}
@@ -198,7 +240,7 @@ def _decisive_costs() -> str:
             moh = [phases[k] for k in sorted(phases) if k.startswith("train MoH{3..30} seed")]
             per_step = ", ".join(f"{s:,.0f} s ({1000 * s / cfg['train_steps']:.0f} ms a step)" for s in moh)
             reused = res.get("checkpoints_reused", 0)
-            what = "default runs" + (f" ({reused} of {reused + res['policies_trained']} policies trained before it"
+            what = ("default runs" if folder == "results/decisive" else f"PointMaze {Path(folder).name}") + (f" ({reused} of {reused + res['policies_trained']} policies trained before it"
                                      " and loaded: not in its times)" if reused else "")
             rows.append(head + what + tail + f"{seconds(phases.get('training', 0.0))} | {per_step or '—'} |")
     if len(rows) == 2:
@@ -264,6 +306,8 @@ SOURCES = {
     "decisive": _decisive("tables"),
     "decisive-studies": _decisive_studies,
     "decisive-costs": _decisive_costs,
+    "decisive-maze-claims": _maze_claims,
+    "decisive-mazes": _maze_tables,
     "default-output": _default_output,
 }
 """marker -> the function that makes its section's text from the committed results."""

@@ -14,14 +14,24 @@
 #
 #   STUDY="ate l1-error" benchmarks/decisive.sh /tmp/decisive "6"
 #   STUDY=regression benchmarks/decisive.sh /tmp/decisive "2 3" "4 5" "6"
+#
+# With MAZE set (Medium or Large), each batch is the default run on PointMaze_$MAZE-v3
+# (benchmarks/pointmaze.py, the optional extra), with checkpoints of its own, into
+# runs/decisive-maze-$MAZE-sS1-S2, copied to results/decisive/mazes/$MAZE/sS1-S2.json:
+#
+#   MAZE=Medium benchmarks/decisive.sh /tmp/decisive "0 1" "2 3" "4"
 set -euo pipefail
 wt=$1; shift
 root=$(cd "$(dirname "$0")/.." && pwd)
 mkdir -p "$root/runs"
+if [ -n "${STUDY:-}" ] && [ -n "${MAZE:-}" ]; then echo "error: STUDY and MAZE: set one, not both" >&2; exit 2; fi
 for batch in "$@"; do
+  ckpt=$root/runs/decisive-checkpoints; script=(train_toy.py); study=()
   if [ -n "${STUDY:-}" ]; then name=decisive-${STUDY// /-}-s${batch// /-}; study=(--study $STUDY)
-  else name=decisive-s${batch// /-}; study=(); fi
-  (cd "$wt" && "$root/.venv/bin/python" train_toy.py --preset plateau "${study[@]}" --seeds $batch \
-     --eval-seed 300000 --episodes-per-task 200 --ckpt-dir "$root/runs/decisive-checkpoints" \
+  elif [ -n "${MAZE:-}" ]; then name=decisive-maze-$MAZE-s${batch// /-}; ckpt=$root/runs/decisive-maze-checkpoints-$MAZE
+    script=(benchmarks/pointmaze.py --env "PointMaze_$MAZE-v3")
+  else name=decisive-s${batch// /-}; fi
+  (cd "$wt" && "$root/.venv/bin/python" "${script[@]}" --preset plateau "${study[@]}" --seeds $batch \
+     --eval-seed 300000 --episodes-per-task 200 --ckpt-dir "$ckpt" \
      --out "$root/runs/$name") > "$root/runs/$name.log" 2>&1
 done

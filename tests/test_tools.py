@@ -433,3 +433,54 @@ def test_claims_read_studies_run_apart_each_on_its_own_seeds_and_never_one_claim
     assert "not decided by this run" in rows["C5"]
     with pytest.raises(ValueError, match=r"studies_results: \['C6'\] decided by two"):
         claims.claims_markdown(res, [ate, ate])
+
+
+def _as_maze(res: dict, maze: str, task: str) -> dict:
+    """A toy result recast as one maze's: the outcomes of the toy's `task` become the maze's own."""
+    runs = [{**r, "success": {maze: r["success"][task]}, "avg_success": r["success"][task],
+             "outcomes": {maze: r["outcomes"][task]}, "out_of_steps": {maze: r["out_of_steps"][task]}}
+            for r in res["runs"]]
+    return {**res, "suite": maze, "tasks": [maze], "runs": runs,
+            "comparisons": claims.default_comparisons(runs, [maze], res["config"]["n_exec"]),
+            "expert_success": {maze: 1.0}, "expert_out_of_steps": {maze: 0}}
+
+
+def test_maze_claims_read_c1a_on_the_shorter_maze_c1b_on_the_longer_and_the_rest_on_their_average(runs):
+    res = json.loads(runs["both"].read_text())
+    medium, large = _as_maze(res, "Medium", "reach"), _as_maze(res, "Large", "push-park")
+    joined, tasks = ledger.merge_tasks([("medium", medium), ("large", large)])
+    rows = {r["id"]: r for r in claims.default_claims({"runs": joined, "tasks": tasks, "config": res["config"]},
+                                                      claims.MAZE_TASKS)}
+    assert rows["C1a"]["task"] == "Medium" and rows["C1b"]["task"] == "Large"
+    for cid, toy_task in (("C1a", "reach"), ("C1b", "push-park")):  # the maze's outcomes are that toy task's
+        (toy,) = __import__("paired").compare(res["runs"], rows[cid]["a"], rows[cid]["b"], res["tasks"], only=[toy_task])
+        assert rows[cid]["diff"] == pytest.approx(toy["diff"]) and rows[cid]["ci95"] == pytest.approx(toy["ci95"])
+    assert {rows[c]["task"] for c in ("C2", "C3", "C4", "C4b")} == {"average"}
+    dense = [r for r in joined if r["name"] == "MoH{3..30}" and r["execution"] == "fixed"]
+    assert all(r["avg_success"] == pytest.approx((r["success"]["Medium"] + r["success"]["Large"]) / 2) for r in dense)
+    table = claims.maze_claims_markdown({"runs": joined, "tasks": tasks, "config": res["config"]})
+    assert "on Medium:" in table and "on Large:" in table and "C5" not in table
+    with pytest.raises(ValueError, match="^result: expected the mazes"):
+        claims.maze_claims_markdown({"runs": medium["runs"], "tasks": ["Medium"], "config": res["config"]})
+    waiting = claims.maze_claims_markdown(None, ["results/decisive/mazes/Large/"])
+    assert waiting.count("not run yet") == 1 and "results/decisive/mazes/Large/" in waiting
+
+
+def test_maze_pages_wait_for_both_mazes_then_paste_their_claims_tables_and_costs(runs, tmp_path, monkeypatch):
+    """Each maze folder of results/decisive/mazes/ merges on its own; the Claims table reads once
+    Medium and Large are both in, and each maze batch has a row in the costs table."""
+    res = json.loads(runs["both"].read_text())
+    monkeypatch.setattr(pages, "ROOT", tmp_path)
+    assert "none yet" in pages._maze_tables() and "not run yet" in pages._maze_claims()
+    for maze, task in (("Medium", "reach"), ("Large", "push-park")):
+        (tmp_path / pages.MAZES / maze).mkdir(parents=True)
+        (tmp_path / pages.MAZES / maze / "s0-1.json").write_text(json.dumps(_as_maze(res, maze, task)))
+        if maze == "Medium":
+            assert "no batch yet in results/decisive/mazes/Large/" in pages._maze_claims()
+            assert "| policy | Medium | average |" in pages._maze_tables()  # one maze: its own run's tables
+    table = pages._maze_claims()
+    assert "not run yet" not in table and "H=10 − H=30 on Medium:" in table and "H=30 − H=10 on Large:" in table
+    assert "| Medium | Large | average |" in pages._maze_tables()
+    costs = pages._decisive_costs()
+    assert "`results/decisive/mazes/Medium/s0-1.json` | PointMaze Medium" in costs
+    assert "`results/decisive/mazes/Large/s0-1.json` | PointMaze Large" in costs
