@@ -95,13 +95,26 @@ def paste(marker: str, source: Path, root: str | Path = ROOT) -> list[Path]:
 # ---------------------------------------------------------------------------------------
 
 
+def _learning_curve_files() -> list[str]:
+    return sorted((str(p) for p in (ROOT / "results/learning-curve").glob("lc-*.json")),
+                  key=lambda f: int(f.rsplit("-", 1)[1].split(".")[0]))
+
+
 def _learning_curve() -> str:
     sys.path.insert(0, str(ROOT / "benchmarks"))
     import learning_curve
 
-    files = sorted((str(p) for p in (ROOT / "results/learning-curve").glob("lc-*.json")),
-                   key=lambda f: int(f.rsplit("-", 1)[1].split(".")[0]))
-    return learning_curve.markdown(files)
+    return learning_curve.markdown(_learning_curve_files())
+
+
+def _learning_curve_figure(path: Path | None = None) -> str:
+    """The learning curve's numbers (benchmarks/learning_curve.py), drawn to `path` when given."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import learning_curve
+
+    if path is not None:
+        learning_curve.figure(_learning_curve_files(), str(path))
+    return learning_curve.curve_data(_learning_curve_files())
 
 
 def _batch_files(folder: str) -> list[Path]:
@@ -312,7 +325,7 @@ SOURCES = {
 }
 """marker -> the function that makes its section's text from the committed results."""
 
-FIGURES = {"docs/fig_claims.png": _claims_figure}
+FIGURES = {"docs/fig_claims.png": _claims_figure, "docs/fig_learning_curve.png": _learning_curve_figure}
 """figure -> the function that gives the numbers it plots (and draws it, given a path): each PNG
 carries those numbers in its Description field, so that a stale figure is found like a stale table."""
 

@@ -126,29 +126,47 @@ def seed_plan(files: list[str], steps: int, episodes: int = 200) -> str:
             + "\n".join(lines) + "\n")
 
 
+def curve_points(files: list[str]) -> tuple[list[int], dict[str, list[tuple[float, float]]], str]:
+    """What `figure` plots: the training lengths, each horizon's (mean, 95% t half-width over the
+    seeds' averages) in % at each, and the caption."""
+    steps, runs, _ = load_curve(files)
+    seeds = sorted({r["seed"] for r in runs})
+    points = {}
+    for h in HORIZONS:
+        vals = [np.array([100 * r["avg_success"] for r in runs if r["name"] == f"{h} @{s}"]) for s in steps]
+        points[h] = [(v.mean(), paired.t_quantile(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v))) for v in vals]
+    caption = (f"single horizons, seeds {seeds[0]}–{seeds[-1]}, {runs[0]['episodes_per_task']} episodes per task; "
+               "bars: 95 % over seeds")
+    return steps, points, caption
+
+
+def curve_data(files: list[str]) -> str:
+    """`curve_points` as text: the figure's caption, then a line a horizon (mean ± half-width at each length)."""
+    steps, points, caption = curve_points(files)
+    return "\n".join([caption, "steps: " + " ".join(map(str, steps))]
+                     + [f"{h}: " + " ".join(f"{m:.1f}±{half:.1f}" for m, half in pts) for h, pts in points.items()])
+
+
 def figure(files: list[str], path: str) -> None:
     """Average success against training steps for each horizon: mean over seeds with a 95%
     t-interval over the seeds' averages, on an axis from 0 to 100 %."""
     import figures
 
-    steps, runs, _ = load_curve(files)
-    seeds = sorted({r["seed"] for r in runs})
+    steps, points, caption = curve_points(files)
     plt = figures.pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.4))
-    for i, h in enumerate(HORIZONS):
-        vals = [np.array([100 * r["avg_success"] for r in runs if r["name"] == f"{h} @{s}"]) for s in steps]
-        mean = [v.mean() for v in vals]
-        half = [paired.t_quantile(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)) for v in vals]
-        ax.errorbar(steps, mean, yerr=half, marker="o", capsize=3, color=f"C{i}", label=h)
+    for i, (h, pts) in enumerate(points.items()):
+        ax.errorbar(steps, [m for m, _ in pts], yerr=[half for _, half in pts], marker="o", capsize=3,
+                    color=f"C{i}", label=h)
     ax.set_xscale("log")
     ax.set_xticks(steps, [str(s) for s in steps])
+    ax.minorticks_off()  # the log axis's own minor labels (3×10³, 2×10⁴) would overlap the steps' labels
     ax.set_ylim(0, 100)
     ax.set_xlabel("training steps (batch 64)")
     ax.set_ylabel("average success, % (validation)")
-    ax.set_title(f"single horizons, seeds {seeds[0]}–{seeds[-1]}, {runs[0]['episodes_per_task']} episodes per task; "
-                 "bars: 95 % over seeds", fontsize=7)
+    ax.set_title(caption, fontsize=7)
     ax.legend(fontsize=7)
-    figures.save_figure(fig, path)
+    figures.save_figure(fig, path, curve_data(files))
 
 
 def main(argv: list[str] | None = None) -> None:
