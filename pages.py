@@ -176,6 +176,26 @@ def _decisive(part: str):
     return make
 
 
+GATE_STEPS = 3  # the gate's weights are read over the first 3 steps of a chunk, where every horizon is valid
+
+
+def _decisive_gate() -> str:
+    """What the learned gate does in the decisive runs: each MoH policy's mean weight per horizon
+    (%) over the first GATE_STEPS steps of every chunk its fixed-execution evaluation predicted, for
+    the run's first training seed (a run keeps the gate weights of its first seed only)."""
+    merged = _decisive_merged()
+    tasks, seed, out = merged["tasks"], merged["config"]["seeds"][0], []
+    for name, per_task in merged["gate_weights"].items():
+        hs = next(r["horizons"] for r in merged["runs"] if r["name"] == name)
+        rows = [f"| {t} | " + " | ".join(f"{100 * sum(per_task[t][i][:GATE_STEPS]) / GATE_STEPS:.1f}"
+                                        for i in range(len(hs))) + " |" for t in tasks]
+        out.append(f"### Gate weights of {name} (%, mean α over the first {GATE_STEPS} steps of every chunk "
+                   f"predicted in fixed execution, training seed {seed}; uniform: {100 / len(hs):.1f})\n\n"
+                   "| task | " + " | ".join(f"h={h}" for h in hs) + " |\n" + "| --- " * (len(hs) + 1) + "|\n"
+                   + "\n".join(rows))
+    return "\n\n".join(out) + "\n"
+
+
 def _decisive_studies() -> str:
     """The study batches' tables, each study folder merged over its seeds (`_study_folders`)."""
     import studies
@@ -317,6 +337,7 @@ SOURCES = {
     "timings": _committed("perf/timings.md"),
     "decisive-claims": _decisive("claims"),
     "decisive": _decisive("tables"),
+    "decisive-gate": _decisive_gate,
     "decisive-studies": _decisive_studies,
     "decisive-costs": _decisive_costs,
     "decisive-maze-claims": _maze_claims,

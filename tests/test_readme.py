@@ -95,3 +95,17 @@ def test_a_cost_row_says_which_policies_its_batch_did_not_train_in_its_own_time(
     assert pages._study_trains({"study": ["ablations"], "policies": default}) == 4
     row = [line for line in pages._decisive_costs().splitlines() if "`results/decisive/s8-9.json`" in line]
     assert "8 of 10 policies trained before it and loaded" in row[0]
+
+
+def test_the_gate_table_gives_each_task_a_distribution_over_the_policys_horizons():
+    """Over the first steps of a chunk every horizon is valid, so a row of the pasted gate table is
+    a softmax's mean: its weights sum to 100 % (to the table's rounding), one per horizon."""
+    import pages
+
+    tables = pages._decisive_gate().split("### Gate weights of ")[1:]
+    assert [t.split(" ", 1)[0] for t in tables] == ["MoH{10,20,30}", "MoH{3..30}"]
+    for table, n in zip(tables, (3, 10)):
+        rows = [line.strip("|").split("|") for line in table.splitlines() if line.startswith("| ") and "h=" not in line
+                and "---" not in line]
+        assert len(rows) == 5 and all(len(r) == n + 1 for r in rows)
+        assert all(abs(sum(float(c) for c in r[1:]) - 100) <= 0.05 * n for r in rows)
