@@ -95,26 +95,17 @@ def paste(marker: str, source: Path, root: str | Path = ROOT) -> list[Path]:
 # ---------------------------------------------------------------------------------------
 
 
-def _learning_curve_files() -> list[str]:
-    return sorted((str(p) for p in (ROOT / "results/learning-curve").glob("lc-*.json")),
-                  key=lambda f: int(f.rsplit("-", 1)[1].split(".")[0]))
-
-
-def _learning_curve() -> str:
+def _learning_curve(path: Path | None = None, table: bool = True) -> str:
+    """benchmarks/learning_curve.py on results/learning-curve/: its tables, or (table=False) the
+    numbers its figure plots, drawn to `path` when one is given."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
     import learning_curve
 
-    return learning_curve.markdown(_learning_curve_files())
-
-
-def _learning_curve_figure(path: Path | None = None) -> str:
-    """The learning curve's numbers (benchmarks/learning_curve.py), drawn to `path` when given."""
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    import learning_curve
-
+    files = sorted((str(p) for p in (ROOT / "results/learning-curve").glob("lc-*.json")),
+                   key=lambda f: int(f.rsplit("-", 1)[1].split(".")[0]))
     if path is not None:
-        learning_curve.figure(_learning_curve_files(), str(path))
-    return learning_curve.curve_data(_learning_curve_files())
+        learning_curve.figure(files, str(path))
+    return learning_curve.markdown(files) if table else learning_curve.curve_data(files)
 
 
 def _batch_files(folder: str) -> list[Path]:
@@ -346,7 +337,8 @@ SOURCES = {
 }
 """marker -> the function that makes its section's text from the committed results."""
 
-FIGURES = {"docs/fig_claims.png": _claims_figure, "docs/fig_learning_curve.png": _learning_curve_figure}
+FIGURES = {"docs/fig_claims.png": _claims_figure,
+           "docs/fig_learning_curve.png": lambda path=None: _learning_curve(path, table=False)}
 """figure -> the function that gives the numbers it plots (and draws it, given a path): each PNG
 carries those numbers in its Description field, so that a stale figure is found like a stale table."""
 
