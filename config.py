@@ -101,6 +101,9 @@ class Config:
     inference, gate weights and the MoH comparisons run for the MoH sets among them."""
     study: list[str] = field(default_factory=list)
     """Run these analyses instead of the default tables ("all": the paper's nine, not scale)."""
+    scale_points: list[str] = field(default_factory=list)
+    """The scale study's points to run, by label (default: all); a batch that fits a sitting, merged
+    with the other batches' points and seeds by `python ledger.py seeds`."""
     preset: str = ""
     """A named training regime whose settings apply unless a flag overrides them: "plateau", the
     recipe of docs/benchmark.md, decision 4 (the Claims table's regime; "" keeps the fast default)."""
@@ -145,6 +148,11 @@ class Config:
         if "scale" in self.study and self.width != Config.width and not self.quick:
             raise ValueError(f"--width: the scale study sets the width of each of its points; run it at the default "
                              f"{Config.width}, got {self.width}")
+        labels = [p for p, _ in studies.scale.SCALE_POINTS]
+        if self.scale_points and ("scale" not in self.study or len(set(self.scale_points)) != len(self.scale_points)
+                                  or not set(self.scale_points) <= set(labels)):
+            raise ValueError(f"--scale-points: expected distinct labels from {labels} with --study scale, "
+                             f"got {self.scale_points}")
         if self.preset not in ("", *PRESETS):
             raise ValueError(f"--preset: expected one of {list(PRESETS)}, got {self.preset!r}")
         shortest = min(SPECS[n]["horizons"][-1] for n in self.policy_names())
@@ -162,7 +170,7 @@ class Config:
         """The policies this run trains and evaluates."""
         if not self.study:
             return list(self.policies)
-        return list(dict.fromkeys(n for s in self.study for n, _ in studies.needs(s)))
+        return list(dict.fromkeys(n for s in self.study for n, _ in studies.needs(s, self.scale_points)))
 
 
 QUICK = dict(demos_per_task=3, episodes_per_task=3, width=16, depth=1, heads=2, flow_steps=2, train_steps=12,
@@ -176,7 +184,8 @@ def parse_config(argv: list[str] | None = None, description: str = "") -> Config
     parser = parser_for(Config, description, more={
         "study": f"one or more of: {', '.join(studies.STUDIES)}, or all",
         "policies": "quote each name, e.g. --policies 'H=10' 'MoH{3..30}' (bash expands braces)",
-        "preset": f"one of: {', '.join(PRESETS)}"})
+        "preset": f"one of: {', '.join(PRESETS)}",
+        "scale_points": "quoted labels, from: " + ", ".join(repr(p) for p, _ in studies.scale.SCALE_POINTS)})
     given = vars(parser.parse_args(argv))
     values = {**(QUICK if given.get("quick") else {}), **PRESETS.get(given.get("preset", ""), {}), **given}
     ignored = [flag(name) for name in ("policies", "film_every") if name in given]

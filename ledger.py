@@ -7,7 +7,8 @@ combined; nothing here is the method.
   (`--seeds 3 4 5` now, `--seeds 6 ... 19` later, possibly on another machine) become one result,
   as if one run had trained every seed: its runs, comparisons and tables are those of all seeds.
   The same for `--study` runs of the same studies (`merge_study_seeds`), for the studies whose
-  record keeps every seed's numbers.
+  record keeps every seed's numbers, and for the scale study's batches of points and seeds
+  (`merge_scale`).
 - `merge_tasks`: one result per maze (one task each) joined into one table whose average is over
   the mazes, for runs of the same config, episodes, seeds and code.
 
@@ -46,7 +47,8 @@ def merge_seeds(results: list[tuple[str, dict]]) -> dict:
     runs (`merge_study_seeds`); ValueError naming the field when two are not comparable or share
     a seed."""
     if results and all("studies" in res for _, res in results):
-        return merge_study_seeds(results)
+        scaled = any("scale" in res["studies"] for _, res in results)
+        return merge_scale(results) if scaled else merge_study_seeds(results)
     seen = _seed_owners(results)
     kinds = {("studies" if "studies" in res else "runs"): label for label, res in results}
     if len(kinds) > 1:
@@ -82,8 +84,49 @@ def merge_seeds(results: list[tuple[str, dict]]) -> dict:
 
 
 MERGEABLE_STUDIES = ("dynamic", "ate", "regression", "ablations", "density", "max-horizon", "l1-error")
-"""Studies whose record keeps every seed's numbers; the others (thresholds: one rollout; gate-weights
-and scale: summaries over the seeds) run on all their seeds at once."""
+"""Studies whose record keeps every seed's numbers; scale merges on its own (`merge_scale`); the
+others (thresholds: one rollout; gate-weights: summaries over the seeds) run on all their seeds at once."""
+
+
+def merge_scale(results: list[tuple[str, dict]]) -> dict:
+    """One `--study scale` result from batches of its points and seeds (`--scale-points`), as if one
+    run had trained every (point, seed) cell: runs joined in the study's order, each point's gate
+    summarised again over all its seeds, the paired comparisons made again; ValueError naming the
+    field when two are not comparable or hold the same cell."""
+    import scale
+    import studies
+
+    if len(results) < 2:
+        raise ValueError("results: expected at least two files to merge")
+    provenance.require_comparable(results, provenance.SAME_RUN)
+    owner, gates = {}, {}
+    for label, res in results:
+        if list(res["studies"]) != ["scale"]:
+            raise ValueError(f"studies: {label} holds {list(res['studies'])}; scale batches merge only with scale "
+                             "batches (run it on its own: --study scale)")
+        for r in res["studies"]["scale"]["runs"]:
+            if owner.setdefault((r["point"], r["seed"]), label) != label:
+                raise ValueError(f"seeds: training seed {r['seed']} at scale point {r['point']} is in both "
+                                 f"{owner[r['point'], r['seed']]} and {label}")
+        for g in res["studies"]["scale"]["gate"]:
+            if "per_seed_pct" not in g:
+                raise ValueError(f"studies.scale.gate: {label} keeps no per-seed weights (an older run); rerun it")
+            gates.setdefault(g["point"], {}).update(zip(g["seeds"], g["per_seed_pct"]))
+    order = [p for p, _ in scale.SCALE_POINTS]
+    rank = {f"{b} at {p}": (i, j) for i, (p, o) in enumerate(scale.SCALE_POINTS)
+            for j, b in enumerate(scale.scale_policies(p, o))}
+    runs = sorted((r for _, res in results for r in res["studies"]["scale"]["runs"]),
+                  key=lambda r: (*rank[r["name"]], r["seed"]))
+    points = [p for p in order if p in gates]
+    base, tasks = results[0][1], results[0][1]["tasks"]
+    rec = {"runs": runs, "gate": [scale.gate_summary(p, gates[p]) for p in points], "points": points}
+    rec["comparisons"] = studies.comparisons("scale", runs, tasks)
+    seeds = sorted({s for _, res in results for s in res["config"]["seeds"]})
+    return {**base, "config": {**base["config"], "seeds": seeds, "scale_points": points}, "studies": {"scale": rec},
+            "wall_seconds": sum(res.get("wall_seconds", 0) for _, res in results),
+            "merged_from": [{"file": label, "seeds": res["config"]["seeds"],
+                             "scale_points": res["config"].get("scale_points") or order,
+                             "commit": res["provenance"]["commit"]} for label, res in results]}
 
 
 def merge_study_seeds(results: list[tuple[str, dict]]) -> dict:

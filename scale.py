@@ -28,6 +28,21 @@ SCALE_MEAN_AT = ("W=64", "W=128")  # where average fusion runs beside the gate
 TWICE_SEEDS = 3  # the twice-the-steps point trains the run's first three seeds only
 
 
+def points(selected: list[str] = ()) -> list[tuple[str, dict]]:
+    """SCALE_POINTS, or those of them named in `selected` (--scale-points: a batch that fits a
+    sitting; batches of points and seeds merge with `python ledger.py seeds`)."""
+    return [(p, o) for p, o in SCALE_POINTS if not selected or p in selected]
+
+
+def gate_summary(point: str, per_seed: dict[int, list[float]]) -> dict:
+    """A scale point's gate record: each seed's mean weight per horizon (%), their mean and 95%
+    half-width over the seeds (None for one seed); per seed, so that batches merge exactly."""
+    seeds, w = sorted(per_seed), np.array([per_seed[s] for s in sorted(per_seed)])
+    half = paired.t_quantile(0.975, len(w) - 1) * w.std(axis=0, ddof=1) / np.sqrt(len(w)) if len(w) > 1 else None
+    return {"point": point, "weights_pct": w.mean(axis=0).tolist(), "half95_pct": None if half is None else half.tolist(),
+            "seeds": seeds, "per_seed_pct": w.tolist()}
+
+
 def seeds_of(name: str, seeds: list[int]) -> list[int]:
     """The training seeds a study trains policy `name` on: all, but the first three at twice the steps."""
     return seeds[:TWICE_SEEDS] if SCALE_POLICIES.get(name, {}).get("steps_factor", 1) > 1 else seeds
@@ -53,20 +68,18 @@ def study_scale(ctx: StudyContext) -> dict:
     once per width and training length), average fusion beside the gate at W = 64 and 128, and
     the gate's mean weight per horizon (first 3 steps of the executed chunks) at every point."""
     cfg, runs, gate = ctx.cfg, [], []
-    for point, overrides in SCALE_POINTS:
+    for point, overrides in points(cfg.scale_points):
         seeds = seeds_of(scale_policies(point, overrides)[SCALE_MOH], cfg.seeds)
         for base, name in scale_policies(point, overrides).items():
             for seed in seeds:
                 hs = list(ctx.policy(name, seed).horizons)
                 runs.append({**run_record(f"{base} at {point}", cfg.objective, hs, "fixed", cfg.n_exec, None, seed,
                                           ctx.fixed(name, seed)), "point": point})
-        per_seed = [100 * np.mean([ctx.fixed(scale_policies(point, overrides)[SCALE_MOH], s)[t].alpha_mean[:, :3]
-                                   .mean(axis=1) for t in ctx.tasks], axis=0) for s in seeds]
-        gate.append({"point": point, "weights_pct": np.mean(per_seed, axis=0).tolist(),
-                     "half95_pct": (paired.t_quantile(0.975, len(seeds) - 1) * np.std(per_seed, axis=0, ddof=1)
-                                    / np.sqrt(len(seeds))).tolist() if len(seeds) > 1 else None})
+        gate.append(gate_summary(point, {s: (100 * np.mean([ctx.fixed(scale_policies(point, overrides)[SCALE_MOH], s)[t]
+                                                            .alpha_mean[:, :3].mean(axis=1) for t in ctx.tasks], axis=0)).tolist()
+                                         for s in seeds}))
     scale_figure(runs, ctx.tasks, ctx.path("fig_study_scale.png"))
-    return {"runs": runs, "gate": gate, "points": [p for p, _ in SCALE_POINTS]}
+    return {"runs": runs, "gate": gate, "points": [p for p, _ in points(cfg.scale_points)]}
 
 
 def scale_pairs(runs: list[dict]) -> list[tuple[str, str]]:

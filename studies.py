@@ -342,10 +342,10 @@ NEEDS = {"dynamic": [(DENSE, None)], "l1-error": [(n, None) for n in SINGLES], "
          "max-horizon": [(n, None) for _, n in MAX_HORIZON], "gate-weights": [(DENSE, None), (NO_BAL, None)]}
 
 
-def needs(study: str) -> list[tuple[str, str | None]]:
-    """NEEDS[study]; the scale study's from SCALE_POINTS as they are now (a test may shorten them)."""
+def needs(study: str, scale_points: list[str] = ()) -> list[tuple[str, str | None]]:
+    """NEEDS[study]; the scale study's from its points as they are now (a test may shorten them)."""
     if study == "scale":
-        return [(n, None) for p, o in scale.SCALE_POINTS for n in scale.scale_policies(p, o).values()]
+        return [(n, None) for p, o in scale.points(scale_points) for n in scale.scale_policies(p, o).values()]
     return NEEDS[study]
 
 
@@ -365,11 +365,12 @@ def run(cfg, tasks: list[str], eval_seeds: list[int], trainer: training.Trainer,
     has no checkpoint yet is trained first, `--jobs` at a time (`training.Trainer.pipeline`)."""
     cache: dict = {}
     jobs = list(dict.fromkeys((name, seed, objective) for study in cfg.study
-                              for name, objective in needs(study) for seed in scale.seeds_of(name, cfg.seeds)))
+                              for name, objective in needs(study, cfg.scale_points)
+                              for seed in scale.seeds_of(name, cfg.seeds)))
     # the fixed-execution rollouts the studies share, evaluated in the workers as soon as each policy is trained
     after = {(name, seed): [(_fixed_rollouts, (name, seed, tuple(tasks), tuple(eval_seeds)))]
              for name, seed, objective in jobs if objective is None and any(
-                 name in dict(needs(s)) for s in cfg.study if s in SHARE_FIXED)}
+                 name in dict(needs(s, cfg.scale_points)) for s in cfg.study if s in SHARE_FIXED)}
     _, done, _ = trainer.pipeline(jobs, after)
     fixed = {(name, seed): rollouts for (name, seed, _, _), rollouts in done.items()}
 

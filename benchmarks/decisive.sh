@@ -20,14 +20,26 @@
 # runs/decisive-maze-$MAZE-sS1-S2, copied to results/decisive/mazes/$MAZE/sS1-S2.json:
 #
 #   MAZE=Medium benchmarks/decisive.sh /tmp/decisive "0 1" "2 3" "4"
+#
+# With STUDY=scale and POINTS set (labels of scale.SCALE_POINTS joined by '|'), each batch runs those
+# scale points only (`--scale-points`), into runs/decisive-scale-sS1-S2-SLUG (SLUG: the labels'
+# letters and digits), copied to results/decisive/studies-scale/sS1-S2-SLUG.json; batches of points
+# and seeds merge like batches of seeds (ledger.merge_scale):
+#
+#   STUDY=scale POINTS="W=16|W=32|W=64|W=32, 1/3 steps" benchmarks/decisive.sh /tmp/scale "0" "1"
 set -euo pipefail
 wt=$1; shift
 root=$(cd "$(dirname "$0")/.." && pwd)
 mkdir -p "$root/runs"
 if [ -n "${STUDY:-}" ] && [ -n "${MAZE:-}" ]; then echo "error: STUDY and MAZE: set one, not both" >&2; exit 2; fi
+if [ -n "${POINTS:-}" ] && [ "${STUDY:-}" != scale ]; then echo "error: POINTS: only with STUDY=scale" >&2; exit 2; fi
 for batch in "$@"; do
   ckpt=$root/runs/decisive-checkpoints; script=(train_toy.py); study=()
   if [ -n "${STUDY:-}" ]; then name=decisive-${STUDY// /-}-s${batch// /-}; study=(--study $STUDY)
+    if [ -n "${POINTS:-}" ]; then
+      IFS='|' read -r -a labels <<< "$POINTS"; study+=(--scale-points "${labels[@]}")
+      slug=$(printf '%s-' "${labels[@]}" | tr -cd 'A-Za-z0-9-'); name=$name-${slug%-}
+    fi
   elif [ -n "${MAZE:-}" ]; then name=decisive-maze-$MAZE-s${batch// /-}; ckpt=$root/runs/decisive-maze-checkpoints-$MAZE
     script=(benchmarks/pointmaze.py --env "PointMaze_$MAZE-v3")
   else name=decisive-s${batch// /-}; fi

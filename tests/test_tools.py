@@ -222,6 +222,58 @@ def test_merging_study_results_refuses_other_studies_settings_summaries_and_a_de
         ledger.merge_seeds([("zero", zero), ("again", zero)])
 
 
+def _scale_result(both: dict, cells: dict[str, list[int]]) -> dict:
+    """A --study scale result holding `cells` (scale point -> training seeds) made from the quick
+    two-seed run's records: its single horizons and MoH{10,20,30} at each point (the same outcomes
+    at every point), and a gate weight per seed that depends on the point and the seed."""
+    import scale
+    import studies
+
+    bases = [*scale.SCALE_SINGLES, scale.SCALE_MOH]
+    runs = [{**r, "name": f"{r['name']} at {point}", "point": point}
+            for point in (p for p, _ in scale.SCALE_POINTS if p in cells) for b in bases for r in both["runs"]
+            if r["name"] == b and r["execution"] == "fixed" and r["n_exec"] == 5 and r["seed"] in cells[point]]
+    gate = [scale.gate_summary(point, {s: [10.0 * s + len(point), 50.0, 40.0 - 10 * s - len(point)] for s in seeds})
+            for point, seeds in cells.items()]
+    rest = {k: v for k, v in both.items() if k not in ("runs", "comparisons", "gate_weights", "expert_success")}
+    seeds = sorted({s for v in cells.values() for s in v})
+    return {**rest, "config": {**both["config"], "seeds": seeds, "study": ["scale"], "scale_points": list(cells)},
+            "studies": {"scale": {"runs": runs, "gate": gate, "points": list(cells),
+                                  "comparisons": studies.comparisons("scale", runs, both["tasks"])}}}
+
+
+def test_scale_batches_of_points_and_seeds_merge_into_what_one_run_of_every_cell_holds(runs):
+    both = json.loads(runs["both"].read_text())
+    joint = _scale_result(both, {"W=16": [0, 1], "W=32": [0, 1]})
+    parts = [_scale_result(both, cells) for cells in ({"W=32": [0, 1]}, {"W=16": [1]}, {"W=16": [0]})]
+    merged = ledger.merge_seeds([(f"b{i}", part) for i, part in enumerate(parts)])  # in any order
+    assert merged["studies"] == joint["studies"] and merged["config"]["seeds"] == [0, 1]
+    assert merged["studies"]["scale"]["gate"][0]["half95_pct"] is not None  # one seed a batch, two merged
+    assert [m["scale_points"] for m in merged["merged_from"]] == [["W=32"], ["W=16"], ["W=16"]]
+    assert set(claims.study_claims(merged["studies"])) == {"C9"}
+    with pytest.raises(ValueError, match="^seeds: training seed 0 at scale point W=16 is in both b0 and b1"):
+        ledger.merge_seeds([("b0", parts[2]), ("b1", joint)])
+    with pytest.raises(ValueError, match="^studies: b1 holds \\['ate', 'l1-error'\\]; scale batches merge only"):
+        ledger.merge_seeds([("b0", parts[0]), ("b1", _study_result(both, [1]))])
+    old = copy.deepcopy(parts[1])
+    del old["studies"]["scale"]["gate"][0]["per_seed_pct"]
+    with pytest.raises(ValueError, match="^studies.scale.gate: b1 keeps no per-seed weights"):
+        ledger.merge_seeds([("b0", parts[0]), ("b1", old)])
+
+
+def test_scale_points_choose_the_policies_a_scale_batch_trains_and_bad_labels_are_refused():
+    from config import Config
+
+    cfg = Config(study=["scale"], scale_points=["W=16", "W=32, 1/3 steps"])
+    assert cfg.policy_names() == ["H=10 @W=16", "H=20 @W=16", "H=30 @W=16", "MoH{10,20,30} @W=16",
+                                  "H=10 @W=32, 1/3 steps", "H=20 @W=32, 1/3 steps", "H=30 @W=32, 1/3 steps",
+                                  "MoH{10,20,30} @W=32, 1/3 steps"]
+    assert len(Config(study=["scale"]).policy_names()) == 26  # every point: 6 x 4, and mean fusion at 64 and 128
+    for study, points in ((["scale"], ["W=17"]), (["scale"], ["W=16", "W=16"]), (["ate"], ["W=16"])):
+        with pytest.raises(ValueError, match="^--scale-points: expected distinct labels"):
+            Config(study=study, scale_points=points)
+
+
 def test_joined_mazes_hold_a_policy_over_every_files_task_and_drop_one_missing_anywhere(runs):
     res = json.loads(runs["zero"].read_text())
 

@@ -195,7 +195,8 @@ def test_quick_overrides_defaults_but_not_explicit_flags():
 def test_every_study_runs_in_quick_mode_and_writes_its_table(tmp_path, monkeypatch):
     monkeypatch.setattr(tt.studies.scale, "SCALE_POINTS", [("W=32", {}), ("W=128", {"width": 128}),
                                                      ("W=128, 2x steps", {"width": 128, "steps_factor": 2})])
-    res = tt.main(["--quick", "--study", "all", "scale", "--episodes-per-task", "2", "--out", str(tmp_path)])
+    res = tt.main(["--quick", "--study", "all", "scale", "--episodes-per-task", "2", "--out", str(tmp_path),
+                   "--scale-points", "W=128", "W=128, 2x steps"])  # a batch of points: W=32 left out
     md = (tmp_path / "results.md").read_text()
     assert set(res["studies"]) == set(tt.studies.STUDIES)  # "all": the paper's nine, and scale named beside it
     for name in res["studies"]:
@@ -226,7 +227,8 @@ def test_every_study_runs_in_quick_mode_and_writes_its_table(tmp_path, monkeypat
     assert {r["name"] for r in scale["runs"] if r["point"] == "W=128"} == {
         "H=10 at W=128", "H=20 at W=128", "H=30 at W=128", "MoH{10,20,30} at W=128",
         "MoH{10,20,30} mean fusion at W=128"}
-    assert [g["point"] for g in scale["gate"]] == scale["points"]
+    assert [g["point"] for g in scale["gate"]] == scale["points"] == ["W=128", "W=128, 2x steps"]
+    assert {r["point"] for r in scale["runs"]} == set(scale["points"])
     assert all(sum(g["weights_pct"]) == pytest.approx(100, abs=0.1) for g in scale["gate"])
     pairs = {(c["a"], c["b"]) for c in scale["comparisons"]}
     assert {("H=10 at W=128, 2x steps", "H=10 at W=128"),
@@ -234,7 +236,7 @@ def test_every_study_runs_in_quick_mode_and_writes_its_table(tmp_path, monkeypat
     assert tt.SPECS["H=10 @W=128, 2x steps"] == {"horizons": (10,), "width": 128, "steps_factor": 2}
     assert (tmp_path / "checkpoints" / "flow-H10-@W128--2x-steps-seed0.pt").exists()
     decided = tt.claims.study_claims(res["studies"])  # C5-C9 read off the studies' own results
-    assert set(decided) == {"C5", "C6", "C7", "C8", "C9"} and decided["C9"]["ours"].count("(") == 3
+    assert set(decided) == {"C5", "C6", "C7", "C8", "C9"} and decided["C9"]["ours"].count("(") == 2  # a verdict per point
     assert all(row["verdict"] in tt.claims.paired.VERDICTS for row in decided.values())
 
 
