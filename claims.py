@@ -292,7 +292,7 @@ if __name__ == "__main__":
             raise ValueError(f"{sys.argv[1]}: C1-C4 need the default run's policies on the toy's tasks; it lacks "
                              + ", ".join(missing))
         for f, studies_result in zip(sys.argv[2:], studies_results):
-            provenance.require_comparable([(sys.argv[1], result), (f, studies_result)], provenance.SAME_RUN)
+            provenance.require_beside((sys.argv[1], result), (f, studies_result))
         print(claims_markdown(result, studies_results), end="")
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None

@@ -149,7 +149,7 @@ def _decisive_studies_merged(runs: dict) -> list[dict]:
     for folder in _study_folders():
         merged = _merged_batches(folder, "studies")
         if merged is not None:
-            provenance.require_comparable([("results/decisive", runs), (folder, merged)], provenance.SAME_RUN)
+            provenance.require_beside(("results/decisive", runs), (folder, merged))
             groups.append(merged)
     return groups
 
@@ -257,7 +257,8 @@ def _decisive_costs() -> str:
             tail = f" | {', '.join(str(s) for s in cfg['seeds'])} | {seconds(res['wall_seconds'])} | "
             if kind == "studies":  # a study file keeps its wall time only, not its phases
                 own = _study_trains(cfg)
-                rows.append(head + "studies " + ", ".join(f"`{s}`" for s in cfg["study"]) + tail
+                points = f" (points {', '.join(cfg['scale_points'])})" if cfg.get("scale_points") else ""
+                rows.append(head + "studies " + ", ".join(f"`{s}`" for s in cfg["study"]) + points + tail
                             + (f"its own {own} policies a seed, inside the wall time | — |" if own
                                else "none (the default batch's checkpoints) | — |"))
                 continue
@@ -277,7 +278,7 @@ def _study_trains(cfg: dict) -> int:
     default policies of flow (a default one comes from the default batch's checkpoints)."""
     import studies
 
-    own = {name for study in cfg["study"] for name, objective in studies.needs(study)
+    own = {name for study in cfg["study"] for name, objective in studies.needs(study, cfg.get("scale_points") or ())
            if objective is not None or name not in cfg["policies"]}
     return len(own)
 
@@ -337,7 +338,15 @@ SOURCES = {
 }
 """marker -> the function that makes its section's text from the committed results."""
 
-FIGURES = {"docs/fig_claims.png": _claims_figure,
+def _scale_figure(path: Path | None = None) -> str:
+    """C9's figure from results/decisive/studies-scale/, merged: the numbers it plots ("" before a batch)."""
+    import scale
+
+    merged = _merged_batches("results/decisive/studies-scale", "studies")
+    return "" if merged is None else scale.scale_figure(merged["studies"]["scale"]["runs"], merged["tasks"], path)
+
+
+FIGURES = {"docs/fig_study_scale.png": _scale_figure, "docs/fig_claims.png": _claims_figure,
            "docs/fig_learning_curve.png": lambda path=None: _learning_curve(path, table=False)}
 """figure -> the function that gives the numbers it plots (and draws it, given a path): each PNG
 carries those numbers in its Description field, so that a stale figure is found like a stale table."""
@@ -362,8 +371,6 @@ def stale(root: str | Path = ROOT) -> list[str]:
 
 
 if __name__ == "__main__":
-    import sys
-
     args = sys.argv[1:]
     try:
         if args == ["--check"]:
@@ -379,16 +386,14 @@ if __name__ == "__main__":
             import figures
 
             for name, make in FIGURES.items():  # a figure whose numbers changed, redrawn from the committed results
-                if figures.plotted_data(ROOT / name) == make():
-                    print(f"{name}: unchanged")
-                else:
+                redraw = figures.plotted_data(ROOT / name) != make()
+                if redraw:
                     make(ROOT / name)
-                    print(f"{name}: redrawn")
+                print(f"{name}: {'redrawn' if redraw else 'unchanged'}")
             raise SystemExit(0)
         if len(args) != 2:
-            raise SystemExit("usage: python pages.py MARKER FILE  (pastes FILE between the markers, in README.md or "
-                             "whichever page of docs/ holds them); python pages.py --update [MARKER ...] (remakes "
-                             "sections from results/); python pages.py --check")
+            raise SystemExit("usage: python pages.py MARKER FILE (pastes FILE between the markers on the pages that "
+                             "hold them); python pages.py --update [MARKER ...]; python pages.py --check")
         for page in paste(args[0], Path(args[1])):
             print(f"pasted {args[1]} into {page} ({args[0]})")
     except (ValueError, KeyError) as e:

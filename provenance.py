@@ -168,6 +168,21 @@ def require_comparable(results: list[tuple[str, dict]], groups: tuple[str, ...])
                                      f"differ in {group} cannot be combined")
 
 
+OWN_COMMIT = {"scale": "97b4b41"}
+"""Studies whose decisive batches run from a commit of their own (docs/decisions.md, "C9 in batches of
+scale points"): read beside the default runs of another fingerprint when every batch ran from it."""
+
+
+def require_beside(default: tuple[str, dict], study: tuple[str, dict]) -> None:
+    """require_comparable for a --study result read beside a default run's (the Claims table): all of
+    SAME_RUN, but the code for a study of OWN_COMMIT whose every batch ran from that commit, clean."""
+    names, res = list(study[1].get("studies", {})), study[1]
+    commits = [m["commit"] for m in res.get("merged_from", [])] or [res["provenance"]["commit"]]
+    own = len(names) == 1 and OWN_COMMIT.get(names[0]) is not None and all(
+        c.startswith(OWN_COMMIT[names[0]]) and not c.endswith("+dirty") for c in commits)
+    require_comparable([default, study], tuple(g for g in SAME_RUN if not (own and g == "code")))
+
+
 def backfill(result: dict, at_commit: str) -> dict:
     """A toy run's results.json written before results recorded their provenance (commit ac11c1b
     and earlier), given the suite and the provenance its numbers came from: the fingerprint of the

@@ -99,20 +99,26 @@ def scale_pairs(runs: list[dict]) -> list[tuple[str, str]]:
     return out
 
 
-def scale_figure(runs: list[dict], tasks: list[str], path) -> None:
+def scale_figure(runs: list[dict], tasks: list[str], path=None) -> str:
     """One column per scale point: success against the single horizon with 95% intervals over the
-    seeds, MoH {10, 20, 30} as a line with its band; rows: reach, push-park and the average."""
-    plt = figures.pyplot()
+    seeds, MoH {10, 20, 30} as a line with its band; rows: reach, push-park and the average. Drawn
+    to `path` when one is given; returns the numbers it plots (kept in the PNG, see figures.py)."""
     points = list(dict.fromkeys(r["point"] for r in runs))
     rows = [t for t in ("reach", "push-park") if t in tasks] + ["average"]
-    fig, axes = plt.subplots(len(rows), len(points), figsize=(2.4 * len(points), 2.2 * len(rows)), sharey=True,
-                             squeeze=False)
 
     def stats(name, task):
         v = np.array([100 * (r["avg_success"] if task == "average" else r["success"][task]) for r in runs
                       if r["name"] == name])
         half = paired.t_quantile(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0
         return v.mean(), half, len(v)
+
+    data = "\n".join(f"{p} | {b} | {t} | " + "{:.1f} ± {:.1f} ({})".format(*stats(f"{b} at {p}", t))
+                     for p in points for t in rows for b in (*SCALE_SINGLES, SCALE_MOH))
+    if path is None:
+        return data
+    plt = figures.pyplot()
+    fig, axes = plt.subplots(len(rows), len(points), figsize=(2.4 * len(points), 2.2 * len(rows)), sharey=True,
+                             squeeze=False)
 
     for i, task in enumerate(rows):
         for j, point in enumerate(points):
@@ -134,7 +140,8 @@ def scale_figure(runs: list[dict], tasks: list[str], path) -> None:
     axes[0, -1].legend(fontsize=6, loc="lower right")
     fig.suptitle(f"scale study: {runs[0]['episodes_per_task']} episodes per task; bars and bands: 95 % over seeds",
                  fontsize=8)
-    figures.save_figure(fig, path)
+    figures.save_figure(fig, path, data)
+    return data
 
 
 def render_scale(rec: dict, cfg: dict, tasks: list[str]) -> str:

@@ -261,6 +261,21 @@ def test_scale_batches_of_points_and_seeds_merge_into_what_one_run_of_every_cell
         ledger.merge_seeds([("b0", parts[0]), ("b1", old)])
 
 
+def test_only_a_scale_result_from_its_own_commit_is_read_beside_default_runs_of_other_code(runs):
+    both = json.loads(runs["both"].read_text())
+
+    def moved(res, commit):  # as if run from another commit, with other code
+        return {**res, "provenance": {**res["provenance"], "commit": commit, "fingerprint": "0" * 16}}
+
+    own = provenance.OWN_COMMIT["scale"]
+    scale_res = _scale_result(both, {"W=32": [0, 1]})
+    provenance.require_beside(("runs", both), ("scale", moved(scale_res, own + "12345")))
+    for study, commit in ((scale_res, "0452275abcde"), (scale_res, own + "12345+dirty"),
+                          (_study_result(both, [0, 1]), own + "12345")):
+        with pytest.raises(ValueError, match="^provenance.fingerprint: runs has"):
+            provenance.require_beside(("runs", both), ("study", moved(study, commit)))
+
+
 def test_scale_points_choose_the_policies_a_scale_batch_trains_and_bad_labels_are_refused():
     from config import Config
 
@@ -536,3 +551,29 @@ def test_maze_pages_wait_for_both_mazes_then_paste_their_claims_tables_and_costs
     costs = pages._decisive_costs()
     assert "`results/decisive/mazes/Medium/s0-1.json` | PointMaze Medium" in costs
     assert "`results/decisive/mazes/Large/s0-1.json` | PointMaze Large" in costs
+
+
+def test_scale_batches_from_their_own_commit_give_the_claims_row_the_figure_and_cost_rows(runs, tmp_path, monkeypatch):
+    """results/decisive/studies-scale/ merges its batches of points and seeds (`ledger.merge_scale`),
+    is read beside the default runs though its code differs (`provenance.OWN_COMMIT`), and gives
+    C9's row, the scale figure's numbers and one cost row per batch naming its points."""
+    both = json.loads(runs["both"].read_text())
+    monkeypatch.setattr(pages, "ROOT", tmp_path)
+    assert pages._scale_figure() == ""  # no batch: no figure, and none is stale
+    (tmp_path / "results/decisive/studies-scale").mkdir(parents=True)
+    (tmp_path / "results/decisive/s0-1.json").write_text(json.dumps(both))
+    moved = {"commit": provenance.OWN_COMMIT["scale"] + "12345", "fingerprint": "0" * 16}
+    for name, cells in (("s0-1-W32.json", {"W=32": [0, 1]}), ("s0-W16.json", {"W=16": [0]}),
+                        ("s1-W16.json", {"W=16": [1]})):
+        res = _scale_result(both, cells)
+        (tmp_path / "results/decisive/studies-scale" / name).write_text(
+            json.dumps({**res, "provenance": {**res["provenance"], **moved}}))
+    claims_table = pages._decisive("claims")()
+    assert "| C9 |" in claims_table and "not decided by this run: `--study scale`" not in claims_table
+    data = pages._scale_figure()
+    assert data.splitlines()[0].startswith("W=16 | H=10 | reach |") and "(2)" in data
+    costs = pages._decisive_costs()
+    assert costs.count("studies `scale` (points W=16)") == 2 and "(points W=32) | 0, 1 |" in costs
+    default = both["config"]["policies"]
+    assert pages._study_trains({"study": ["scale"], "scale_points": ["W=16"], "policies": default}) == 4
+    assert pages._study_trains({"study": ["scale"], "scale_points": ["W=32"], "policies": default}) == 0
