@@ -152,6 +152,17 @@ def _combined(verdicts: list[str]) -> str:
     return "level" if all(v in ("held", "level") for v in verdicts) else "undecided"
 
 
+def _sized(runs: list[dict], parts: list[tuple[dict, str]], task: str = "average") -> str:
+    """`evidence_needed` for each undecided part (comparison, verdict) of a study's claim, named by
+    its policies when the claim has several parts; "—" when none is undecided."""
+    tasks = list(runs[0]["outcomes"])
+    sized = [(c, evidence_needed(runs, tasks, {"a": c["a"], "b": c["b"], "task": task, "verdict": v}))
+             for c, v in parts if v == "undecided"]
+    if len(parts) == 1 or not sized:
+        return sized[0][1] if sized else "—"
+    return "; ".join(f"{c['a']} − {c['b']}: {e}" for c, e in sized)
+
+
 def study_claims(studies: dict) -> dict[str, dict]:
     """C5, C6 and C8 decided on a `--study` results.json's runs, C7 on its l1 errors (a
     t-interval over training seeds of the per-seed H=30 - H=10 error on held-out demonstrations,
@@ -164,11 +175,13 @@ def study_claims(studies: dict) -> dict[str, dict]:
         parts = [(paired.compare(runs, a, b, tasks, only=["average"])[0], kind) for a, b, kind in order]
         verdicts = [paired.verdict(c["ci95"], +1, kind) for c, kind in parts]
         rows["C5"] = {"ours": "; ".join(f"{c['a']} − {c['b']}: {_pts(c)} ({v})" for (c, _), v in zip(parts, verdicts)),
-                      "verdict": _combined(verdicts)}
+                      "verdict": _combined(verdicts), "evidence": _sized(runs, [(c, v) for (c, _), v in zip(parts, verdicts)])}
     if "ate" in studies:
         runs = studies["ate"]["runs"]
         (c,) = paired.compare(runs, "baseline H=30 + ATE", "baseline H=30", list(runs[0]["outcomes"]), only=["push-park"])
-        rows["C6"] = {"ours": f"H=30 + ATE − H=30 on push-park: {_pts(c)}", "verdict": paired.verdict(c["ci95"], -1)}
+        v = paired.verdict(c["ci95"], -1)
+        rows["C6"] = {"ours": f"H=30 + ATE − H=30 on push-park: {_pts(c)}", "verdict": v,
+                      "evidence": _sized(runs, [(c, v)], "push-park")}
     if "l1-error" in studies:
         err = {(r["name"], r["split"]): np.mean(list(r["l1_cm"].values()), axis=0) for r in studies["l1-error"]["rows"]}
         d = err["H=30", "held-out"] - err["H=10", "held-out"]  # cm, one per training seed
@@ -183,7 +196,7 @@ def study_claims(studies: dict) -> dict[str, dict]:
                  for b in ("pi_reg H=10", "pi_reg H=30")]
         verdicts = [paired.verdict(c["ci95"], +1) for c in parts]
         rows["C8"] = {"ours": "; ".join(f"{c['a']} − {c['b']}: {_pts(c)} ({v})" for c, v in zip(parts, verdicts)),
-                      "verdict": _combined(verdicts)}
+                      "verdict": _combined(verdicts), "evidence": _sized(runs, list(zip(parts, verdicts)))}
     if "scale" in studies:
         runs = studies["scale"]["runs"]
         tasks = list(runs[0]["outcomes"])
@@ -195,7 +208,7 @@ def study_claims(studies: dict) -> dict[str, dict]:
             (c,) = paired.compare(runs, f"MoH{{10,20,30}} at {point}", best, tasks, only=["average"])
             parts.append((point, c, paired.verdict(c["ci95"], +1, "non-inferior")))
         rows["C9"] = {"ours": "; ".join(f"{point}: − {c['b'].split(' at ')[0]} {_pts(c)} ({v})" for point, c, v in parts),
-                      "verdict": _combined([v for _, _, v in parts])}
+                      "verdict": _combined([v for _, _, v in parts]), "evidence": _sized(runs, [(c, v) for _, c, v in parts])}
     return rows
 
 
@@ -267,7 +280,8 @@ def claims_markdown(result: dict, studies_results: list[dict] = ()) -> str:
     lines = _header() + _default_lines(result)
     for cid, claim, study, paper in STUDY_CLAIMS:
         row = decided.get(cid)
-        lines.append(f"| {cid} | {claim} | {paper} | {row['ours']} | **{row['verdict']}** | — |" if row else
+        lines.append(f"| {cid} | {claim} | {paper} | {row['ours']} | **{row['verdict']}** | {row.get('evidence', '—')} |"
+                     if row else
                      f"| {cid} | {claim} | {paper} | not decided by this run: `--study {study}` | — | — |")
 
     source = "; ".join([f"C1–C4: {_spread(cfg)}"] + [f"{', '.join(ids)}: {_spread(c)}" for ids, c in seeds_of])

@@ -498,6 +498,9 @@ def test_claims_read_studies_run_apart_each_on_its_own_seeds_and_never_one_claim
     rows = {line.split(" | ")[0].strip("| "): line for line in md.splitlines() if line.startswith("| C")}
     assert "pi_reg MoH{3..30} − pi_reg H=10" in rows["C8"] and "H=30 + ATE − H=30" in rows["C6"]
     assert "not decided by this run" in rows["C5"]
+    for cid in ("C6", "C8"):  # random outcomes: undecided, and the last column sizes each undecided part
+        assert "**undecided**" in rows[cid] and rows[cid].rstrip(" |").endswith(")"), rows[cid]
+    assert rows["C8"].count("95 % range of the seed variance") == 2 and "− pi_reg H=30: " in rows["C8"].split("**")[-1]
     with pytest.raises(ValueError, match=r"studies_results: \['C6'\] decided by two"):
         claims.claims_markdown(res, [ate, ate])
 
