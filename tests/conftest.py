@@ -1,9 +1,12 @@
 """Shared test settings: the hypothesis profiles, torch on one thread (as train_toy.py), and the
-quick runs that several test modules read (each trained once per test session)."""
+quick runs that several test modules read (each trained once per test session), the all-studies
+quick run started in the background when its test is collected."""
 
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -45,3 +48,42 @@ def quick_runs(tmp_path_factory):
     assert proc.returncode == 0, stderr[-2000:]
     (both / "stdout.txt").write_text(stdout)
     return {name: root / name for name in ("both", "one")}
+
+
+# The all-studies quick run (tests/test_train_toy.py) trains 27 tiny policies: it starts in a
+# subprocess as soon as its test is collected, so that it runs beside the serial tests before it.
+ALL_STUDIES = "tests/test_train_toy.py::test_every_study_runs_in_quick_mode_and_writes_its_table"
+SCALE_POINTS = [("W=32", {}), ("W=128", {"width": 128}), ("W=128, 2x steps", {"width": 128, "steps_factor": 2})]
+_background: dict = {}
+
+
+def _start_all_studies() -> None:
+    out = Path(tempfile.mkdtemp(prefix="moh-all-studies-"))
+    code = f"import sys, scale; scale.SCALE_POINTS = {SCALE_POINTS!r}; import train_toy; train_toy.main(sys.argv[1:])"
+    args = ["--quick", "--study", "all", "scale", "--episodes-per-task", "2", "--out", str(out / "run"),
+            "--scale-points", "W=128", "W=128, 2x steps"]  # a batch of points: W=32 left out
+    with open(out / "stdout.txt", "w") as so, open(out / "stderr.txt", "w") as se:  # files: a pipe would fill
+        _background["all-studies"] = (subprocess.Popen([sys.executable, "-c", code, *args], cwd=Path(__file__).parents[1],
+                                                       stdout=so, stderr=se), out)
+
+
+def pytest_collection_finish(session):
+    if any(item.nodeid == ALL_STUDIES for item in session.items):
+        _start_all_studies()
+
+
+def pytest_sessionfinish(session):
+    for proc, out in _background.values():
+        proc.kill()
+        proc.wait()
+        shutil.rmtree(out, ignore_errors=True)
+
+
+@pytest.fixture(scope="session")
+def all_studies_run():
+    """The output folder of `train_toy.py --quick --study all scale` with SCALE_POINTS as above."""
+    if "all-studies" not in _background:
+        _start_all_studies()
+    proc, out = _background["all-studies"]
+    assert proc.wait(timeout=300) == 0, (out / "stderr.txt").read_text()[-2000:]
+    return out / "run"

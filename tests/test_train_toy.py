@@ -192,11 +192,9 @@ def test_quick_overrides_defaults_but_not_explicit_flags():
     assert tt.parse_config([]).width == tt.Config.width
 
 
-def test_every_study_runs_in_quick_mode_and_writes_its_table(tmp_path, monkeypatch):
-    monkeypatch.setattr(tt.studies.scale, "SCALE_POINTS", [("W=32", {}), ("W=128", {"width": 128}),
-                                                     ("W=128, 2x steps", {"width": 128, "steps_factor": 2})])
-    res = tt.main(["--quick", "--study", "all", "scale", "--episodes-per-task", "2", "--out", str(tmp_path),
-                   "--scale-points", "W=128", "W=128, 2x steps"])  # a batch of points: W=32 left out
+def test_every_study_runs_in_quick_mode_and_writes_its_table(all_studies_run):
+    tmp_path = all_studies_run  # `--quick --study all scale`, scale points W=128 and W=128 at 2x steps
+    res = json.loads((tmp_path / "results.json").read_text())
     md = (tmp_path / "results.md").read_text()
     assert set(res["studies"]) == set(tt.studies.STUDIES)  # "all": the paper's nine, and scale named beside it
     for name in res["studies"]:
