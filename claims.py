@@ -158,8 +158,10 @@ def _sized(runs: list[dict], parts: list[tuple[dict, str]], task: str = "average
     tasks = list(runs[0]["outcomes"])
     sized = [(c, evidence_needed(runs, tasks, {"a": c["a"], "b": c["b"], "task": task, "verdict": v}))
              for c, v in parts if v == "undecided"]
-    if len(parts) == 1 or not sized:
-        return sized[0][1] if sized else "—"
+    if not sized:
+        return "—"
+    if len(parts) == 1:
+        return sized[0][1]
     return "; ".join(f"{c['a']} − {c['b']}: {e}" for c, e in sized)
 
 
