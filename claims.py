@@ -51,6 +51,10 @@ STUDY_CLAIMS = [
 C5_ORDER = ["+MoH (full)", "+MoH without L_bal", "+MoH, average fusion", "+loss reweighting, no MoH",
             "+MoH, 10 identical horizons (all 30)"]
 C5_LEVEL = ("+MoH, 10 identical horizons (all 30)", "baseline H=30")
+# C9's planned cells (docs/decisions.md, 2026-12-17): training seeds 0-4 at every scale point, the
+# first three of them at twice the steps. It runs in batches over several sittings; until every
+# cell is in, its row is interim: the differences so far, and no verdict.
+C9_SEEDS = (0, 1, 2, 3, 4)
 
 
 def default_comparisons(runs: list[dict], tasks: list[str], n_exec: int) -> list[dict]:
@@ -166,9 +170,10 @@ def _sized(runs: list[dict], parts: list[tuple[dict, str]], task: str = "average
 
 
 def study_claims(studies: dict) -> dict[str, dict]:
-    """C5, C6 and C8 decided on a `--study` results.json's runs, C7 on its l1 errors (a
+    """C5, C6, C8 and C9 decided on a `--study` results.json's runs, C7 on its l1 errors (a
     t-interval over training seeds of the per-seed H=30 - H=10 error on held-out demonstrations,
-    averaged over the tasks); each only where its study ran. id -> {"ours", "verdict"}."""
+    averaged over the tasks); each only where its study ran, C9 "interim" until all its planned
+    batches are in. id -> {"ours", "verdict"}."""
     rows = {}
     if "ablations" in studies:
         runs = studies["ablations"]["runs"]
@@ -200,18 +205,42 @@ def study_claims(studies: dict) -> dict[str, dict]:
         rows["C8"] = {"ours": "; ".join(f"{c['a']} − {c['b']}: {_pts(c)} ({v})" for c, v in zip(parts, verdicts)),
                       "verdict": _combined(verdicts), "evidence": _sized(runs, list(zip(parts, verdicts)))}
     if "scale" in studies:
-        runs = studies["scale"]["runs"]
-        tasks = list(runs[0]["outcomes"])
-        parts = []
-        for point in studies["scale"]["points"]:
-            if not any(r["point"] == point for r in runs):
-                continue
-            best = next(r["name"] for r in runs if r["name"] == f"{best_single_at(runs, point)} at {point}")
-            (c,) = paired.compare(runs, f"MoH{{10,20,30}} at {point}", best, tasks, only=["average"])
-            parts.append((point, c, paired.verdict(c["ci95"], +1, "non-inferior")))
-        rows["C9"] = {"ours": "; ".join(f"{point}: − {c['b'].split(' at ')[0]} {_pts(c)} ({v})" for point, c, v in parts),
-                      "verdict": _combined([v for _, _, v in parts]), "evidence": _sized(runs, [(c, v) for _, c, v in parts])}
+        rows["C9"] = _scale_claim(studies["scale"]["runs"], studies["scale"]["points"])
     return rows
+
+
+def _scale_claim(runs: list[dict], points: list[str]) -> dict:
+    """C9: at each scale point, MoH{10,20,30} - that point's best single horizon, non-inferior
+    within delta; a verdict only once every point holds its planned seeds (C9_SEEDS), else interim."""
+    import scale  # here, not at the top: scale imports this module
+
+    tasks, parts = list(runs[0]["outcomes"]), []
+    for point in points:
+        if not any(r["point"] == point for r in runs):
+            continue
+        best = f"{best_single_at(runs, point)} at {point}"
+        (c,) = paired.compare(runs, f"MoH{{10,20,30}} at {point}", best, tasks, only=["average"])
+        parts.append((point, c, paired.verdict(c["ci95"], +1, "non-inferior")))
+    seeds_at = {p: sorted({r["seed"] for r in runs if r["point"] == p}) for p, _ in scale.SCALE_POINTS}
+    planned = {p: list(C9_SEEDS[:scale.TWICE_SEEDS] if o.get("steps_factor", 1) > 1 else C9_SEEDS)
+               for p, o in scale.SCALE_POINTS}
+    complete = [p for p in planned if set(planned[p]) <= set(seeds_at[p])]
+    if len(complete) < len(planned):
+        twice = next(p for p in planned if len(planned[p]) < len(C9_SEEDS))
+        so_far = "; ".join(f"{point} (seed{'s' * (len(seeds_at[point]) > 1)} {_seeds(seeds_at[point])}): − {c['b'].split(' at ')[0]} {_pts(c)}"
+                           for point, c, _ in parts)
+        return {"ours": f"interim: {len(complete)} of {len(planned)} points have their planned seeds "
+                        f"({_seeds(C9_SEEDS)}; {_seeds(planned[twice])} at {twice}); so far: {so_far}", "verdict": "interim"}
+    return {"ours": "; ".join(f"{point}: − {c['b'].split(' at ')[0]} {_pts(c)} ({v})" for point, c, v in parts),
+            "verdict": _combined([v for _, _, v in parts]), "evidence": _sized(runs, [(c, v) for _, c, v in parts])}
+
+
+def _seeds(seeds) -> str:
+    """Training seeds as a reader writes them: "0–4" for a run of consecutive seeds, else "0, 2"."""
+    seeds = sorted(seeds)
+    if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"{seeds[0]}–{seeds[-1]}"
+    return ", ".join(map(str, seeds))
 
 
 def best_single_at(runs: list[dict], point: str) -> str:

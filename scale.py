@@ -132,7 +132,7 @@ def scale_figure(runs: list[dict], tasks: list[str], path=None) -> str:
             ax.set_ylim(0, 100)
             ax.set_xticks(hs)
             if i == 0:
-                ax.set_title(f"{point} ({n[0]} seeds)", fontsize=8)
+                ax.set_title(f"{point} ({n[0]} seed{'s' * (n[0] > 1)})", fontsize=8)
             if j == 0:
                 ax.set_ylabel(f"{task}: success %", fontsize=8)
             if i == len(rows) - 1:

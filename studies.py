@@ -290,8 +290,13 @@ def pairs(study: str, runs: list[dict]) -> list[tuple[str, str]]:
 
 
 def comparisons(study: str, runs: list[dict], tasks: list[str]) -> list[dict]:
-    """The paired differences a study reports on its runs: `pairs`, on every task and the average."""
-    return [c for a, b in pairs(study, runs) for c in paired.compare(runs, a, b, tasks)]
+    """The paired differences a study reports on its runs: `pairs`, on every task and the average,
+    each on the training seeds both policies hold (the scale study's twice-the-steps point trains
+    only the first three)."""
+    def both(a, b):
+        common = {r["seed"] for r in runs if r["name"] == a} & {r["seed"] for r in runs if r["name"] == b}
+        return [r for r in runs if r["name"] in (a, b) and r["seed"] in common]
+    return [c for a, b in pairs(study, runs) for c in paired.compare(both(a, b), a, b, tasks)]
 
 
 STUDIES = {"dynamic": study_dynamic, "l1-error": study_l1_error, "thresholds": study_thresholds,

@@ -261,6 +261,30 @@ def test_scale_batches_of_points_and_seeds_merge_into_what_one_run_of_every_cell
         ledger.merge_seeds([("b0", parts[0]), ("b1", old)])
 
 
+def test_c9_has_no_verdict_until_every_scale_point_holds_its_planned_seeds(runs):
+    """C9 runs in batches over sittings: a verdict read off the first batches would be read before
+    its planned cells (seeds 0-4, 0-2 at twice the steps) are in, so until then the row is interim."""
+    import scale
+
+    both = json.loads(runs["both"].read_text())  # seeds 0, 1; seeds 2-5 relabel their records
+    both = {**both, "runs": both["runs"] + [{**r, "seed": r["seed"] + k} for k in (2, 4) for r in both["runs"]]}
+    plan = {p: list(claims.C9_SEEDS[:scale.TWICE_SEEDS] if o.get("steps_factor", 1) > 1 else claims.C9_SEEDS)
+            for p, o in scale.SCALE_POINTS}
+    res = _scale_result(both, plan)
+    full = claims.study_claims(res["studies"])["C9"]
+    assert full["verdict"] in claims.paired.VERDICTS and full["ours"].count("(") == len(plan)  # a verdict per point
+    for short in ({**plan, "W=64": [0, 1, 2, 3]}, {p: v for p, v in plan.items() if p != "W=16"},
+                  {**plan, "W=128, 2x steps": [0, 1]}):
+        row = claims.study_claims(_scale_result(both, short)["studies"])["C9"]
+        assert row["verdict"] == "interim" and "evidence" not in row
+        assert row["ours"].startswith("interim: 5 of 6 points have their planned seeds (0–4; 0–2 at W=128, 2x steps)")
+    extra = claims.study_claims(_scale_result(both, {**plan, "W=128, 2x steps": [0, 1, 2, 3]})["studies"])["C9"]
+    assert extra["verdict"] in claims.paired.VERDICTS  # more seeds than planned still read
+    (twice,) = [c for c in res["studies"]["scale"]["comparisons"] if c["task"] == "average"
+                and (c["a"], c["b"]) == ("H=10 at W=128, 2x steps", "H=10 at W=128")]
+    assert twice["seeds"] == 3  # paired on the three seeds the twice-the-steps point trains
+
+
 def test_only_a_scale_result_from_its_own_commit_is_read_beside_default_runs_of_other_code(runs):
     both = json.loads(runs["both"].read_text())
 

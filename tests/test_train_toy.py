@@ -234,8 +234,11 @@ def test_every_study_runs_in_quick_mode_and_writes_its_table(all_studies_run):
     assert tt.SPECS["H=10 @W=128, 2x steps"] == {"horizons": (10,), "width": 128, "steps_factor": 2}
     assert (tmp_path / "checkpoints" / "flow-H10-@W128--2x-steps-seed0.pt").exists()
     decided = tt.claims.study_claims(res["studies"])  # C5-C9 read off the studies' own results
-    assert set(decided) == {"C5", "C6", "C7", "C8", "C9"} and decided["C9"]["ours"].count("(") == 2  # a verdict per point
-    assert all(row["verdict"] in tt.claims.paired.VERDICTS for row in decided.values())
+    assert set(decided) == {"C5", "C6", "C7", "C8", "C9"}
+    assert all(row["verdict"] in tt.claims.paired.VERDICTS for cid, row in decided.items() if cid != "C9")
+    # two of C9's six points on seeds 0-1: a difference per point, no verdict before its planned cells
+    assert decided["C9"]["verdict"] == "interim" and decided["C9"]["ours"].count(" [") == 2
+    assert decided["C9"]["ours"].startswith("interim: 0 of 6 points have their planned seeds")
 
 
 def test_an_unknown_study_is_a_one_line_error_from_the_command_line_itself():
