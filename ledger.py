@@ -77,10 +77,15 @@ def merge_seeds(results: list[tuple[str, dict]]) -> dict:
     gate = next(res["gate_weights"] for _, res in results if first_seed in res["config"]["seeds"])
     merged = {**base, "config": cfg, "runs": runs, "gate_weights": gate, "phase_seconds": phases,
               "comparisons": claims.default_comparisons(runs, base["tasks"], cfg["n_exec"]),
-              "merged_from": [{"file": label, "seeds": res["config"]["seeds"],
-                               "commit": res["provenance"]["commit"]} for label, res in results]}
+              "merged_from": _merged_from(results)}
     merged.update({k: sum(res.get(k, 0) for _, res in results) for k in SUMMED})
     return merged
+
+
+def _merged_from(results: list[tuple[str, dict]]) -> list[dict]:
+    """A merged result's record of its batches: each file, its training seeds and its commit."""
+    return [{"file": label, "seeds": res["config"]["seeds"], "commit": res["provenance"]["commit"]}
+            for label, res in results]
 
 
 MERGEABLE_STUDIES = ("dynamic", "ate", "regression", "ablations", "density", "max-horizon", "l1-error")
@@ -124,9 +129,8 @@ def merge_scale(results: list[tuple[str, dict]]) -> dict:
     seeds = sorted({s for _, res in results for s in res["config"]["seeds"]})
     return {**base, "config": {**base["config"], "seeds": seeds, "scale_points": points}, "studies": {"scale": rec},
             "wall_seconds": sum(res.get("wall_seconds", 0) for _, res in results),
-            "merged_from": [{"file": label, "seeds": res["config"]["seeds"],
-                             "scale_points": res["config"].get("scale_points") or order,
-                             "commit": res["provenance"]["commit"]} for label, res in results]}
+            "merged_from": [{**m, "scale_points": res["config"].get("scale_points") or order}
+                            for m, (_, res) in zip(_merged_from(results), results)]}
 
 
 def merge_study_seeds(results: list[tuple[str, dict]]) -> dict:
@@ -173,8 +177,7 @@ def merge_study_seeds(results: list[tuple[str, dict]]) -> dict:
             merged_studies[name]["comparisons"] = studies.comparisons(name, runs, base["tasks"])
     return {**base, "config": {**base["config"], "seeds": seeds}, "studies": merged_studies,
             "wall_seconds": sum(res.get("wall_seconds", 0) for _, res in results),
-            "merged_from": [{"file": label, "seeds": res["config"]["seeds"], "commit": res["provenance"]["commit"]}
-                            for label, res in results]}
+            "merged_from": _merged_from(results)}
 
 
 def merge_tasks(results: list[tuple[str, dict]]) -> tuple[list[dict], list[str]]:
