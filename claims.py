@@ -192,7 +192,8 @@ def study_claims(studies: dict) -> dict[str, dict]:
     if "l1-error" in studies:
         err = {(r["name"], r["split"]): np.mean(list(r["l1_cm"].values()), axis=0) for r in studies["l1-error"]["rows"]}
         d = err["H=30", "held-out"] - err["H=10", "held-out"]  # cm, one per training seed
-        half = paired.t_quantile(0.975, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d)) if len(d) > 1 else np.inf
+        half = paired.half_width_over_seeds(d)
+        half = np.inf if half is None else half
         ci = (d.mean() - half, d.mean() + half)
         rows["C7"] = {"ours": f"l1 error of the first 5 actions, H=30 − H=10, held-out: {d.mean():+.2f} cm "
                               f"[{ci[0]:+.2f}, {ci[1]:+.2f}]", "verdict": paired.verdict(ci, +1, margin=0.0)}

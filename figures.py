@@ -55,7 +55,7 @@ def success_interval(runs: list[dict], task: str) -> tuple[float, float, float]:
 
     vals = np.array([100 * (r["avg_success"] if task == "average" else r["success"][task]) for r in runs])
     if len(vals) > 1:
-        half = paired.t_quantile(0.975, len(vals) - 1) * vals.std(ddof=1) / np.sqrt(len(vals))
+        half = paired.half_width_over_seeds(vals)
         return vals.mean(), vals.mean() - half, vals.mean() + half
     n = runs[0]["episodes_per_task"] * (len(runs[0]["success"]) if task == "average" else 1)
     lo, hi = wilson(round(vals[0] / 100 * n), n)

@@ -73,6 +73,15 @@ def t_quantile(p: float, df: float) -> float:
     return (lo + hi) / 2
 
 
+def half_width_over_seeds(values, axis: int = 0):
+    """The 95% half-width of the mean of `values` along `axis` (one entry per training seed):
+    Student's t on S - 1 df times the standard error; None for fewer than two seeds."""
+    v = np.asarray(values, dtype=float)
+    if v.shape[axis] < 2:
+        return None
+    return t_quantile(0.975, v.shape[axis] - 1) * v.std(axis=axis, ddof=1) / np.sqrt(v.shape[axis])
+
+
 def chi2_quantile(p: float, df: int) -> float:
     """The p-quantile of the chi-square distribution with df degrees of freedom, by bisection on
     its CDF (the regularized lower incomplete gamma function, summed as its power series)."""

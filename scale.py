@@ -38,7 +38,7 @@ def gate_summary(point: str, per_seed: dict[int, list[float]]) -> dict:
     """A scale point's gate record: each seed's mean weight per horizon (%), their mean and 95%
     half-width over the seeds (None for one seed); per seed, so that batches merge exactly."""
     seeds, w = sorted(per_seed), np.array([per_seed[s] for s in sorted(per_seed)])
-    half = paired.t_quantile(0.975, len(w) - 1) * w.std(axis=0, ddof=1) / np.sqrt(len(w)) if len(w) > 1 else None
+    half = paired.half_width_over_seeds(w)
     return {"point": point, "weights_pct": w.mean(axis=0).tolist(), "half95_pct": None if half is None else half.tolist(),
             "seeds": seeds, "per_seed_pct": w.tolist()}
 
@@ -109,8 +109,8 @@ def scale_figure(runs: list[dict], tasks: list[str], path=None) -> str:
     def stats(name, task):
         v = np.array([100 * (r["avg_success"] if task == "average" else r["success"][task]) for r in runs
                       if r["name"] == name])
-        half = paired.t_quantile(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0
-        return v.mean(), half, len(v)
+        half = paired.half_width_over_seeds(v)
+        return v.mean(), 0.0 if half is None else half, len(v)
 
     data = "\n".join(f"{p} | {b} | {t} | " + "{:.1f} ± {:.1f} ({})".format(*stats(f"{b} at {p}", t))
                      for p in points for t in rows for b in (*SCALE_SINGLES, SCALE_MOH))

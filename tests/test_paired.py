@@ -51,6 +51,12 @@ def test_t_quantile_matches_the_tables(df, expected):
     assert paired.t_quantile(0.975, df) == pytest.approx(expected, abs=2e-4)
 
 
+def test_the_half_width_over_seeds_is_t_on_s_minus_1_df_times_the_standard_error():
+    assert paired.half_width_over_seeds([0.0, 2.0]) == pytest.approx(12.7062, abs=1e-3)  # t(1) = 12.706, se = 1
+    cols = paired.half_width_over_seeds([[1.0, 5.0], [3.0, 5.0], [5.0, 5.0]])  # per column, over the rows
+    assert cols == pytest.approx([4.3027 * 2 / np.sqrt(3), 0.0], abs=1e-3) and paired.half_width_over_seeds([7.0]) is None
+
+
 @given(outcome_pairs())
 def test_the_estimator_equals_its_loop_reference(pair):
     a, b = pair
