@@ -256,10 +256,12 @@ def _decisive_costs() -> str:
             head = f"| `{f.relative_to(ROOT)}` | "
             tail = f" | {', '.join(str(s) for s in cfg['seeds'])} | {seconds(res['wall_seconds'])} | "
             if kind == "studies":  # a study file keeps its wall time only, not its phases
-                own = _study_trains(cfg)
+                own, default = _study_trains(cfg)
                 points = f" (points {', '.join(cfg['scale_points'])})" if cfg.get("scale_points") else ""
+                besides = (f"; {default} default ones from checkpoints where on disk, else trained inside it too"
+                           if default else "")
                 rows.append(head + "studies " + ", ".join(f"`{s}`" for s in cfg["study"]) + points + tail
-                            + (f"its own {own} policies a seed, inside the wall time | — |" if own
+                            + (f"its own {own} policies a seed, inside the wall time{besides} | — |" if own
                                else "none (the default batch's checkpoints) | — |"))
                 continue
             moh = [phases[k] for k in sorted(phases) if k.startswith("train MoH{3..30} seed")]
@@ -273,14 +275,15 @@ def _decisive_costs() -> str:
     return "\n".join(rows)
 
 
-def _study_trains(cfg: dict) -> int:
-    """How many policies a seed a study batch trains itself: those its studies need that are not
-    default policies of flow (a default one comes from the default batch's checkpoints)."""
+def _study_trains(cfg: dict) -> tuple[int, int]:
+    """How many policies a seed a study batch trains itself (those its studies need that are not
+    default policies of flow), and how many default ones it needs besides (from the default
+    batch's checkpoints where they were on disk, else trained inside its wall time too)."""
     import studies
 
-    own = {name for study in cfg["study"] for name, objective in studies.needs(study, cfg.get("scale_points") or ())
-           if objective is not None or name not in cfg["policies"]}
-    return len(own)
+    needed = {(name, objective) for study in cfg["study"] for name, objective in studies.needs(study, cfg.get("scale_points") or ())}
+    own = {name for name, objective in needed if objective is not None or name not in cfg["policies"]}
+    return len(own), len({name for name, _ in needed} - own)
 
 
 def _claims_figure(path: Path | None = None) -> str:

@@ -90,9 +90,9 @@ def test_a_cost_row_says_which_policies_its_batch_did_not_train_in_its_own_time(
     import pages
 
     default = ["H=10", "H=20", "H=30", "MoH{10,20,30}", "MoH{3..30}"]
-    assert pages._study_trains({"study": ["ate", "l1-error"], "policies": default}) == 0
-    assert pages._study_trains({"study": ["regression"], "policies": default}) == 3
-    assert pages._study_trains({"study": ["ablations"], "policies": default}) == 4
+    assert pages._study_trains({"study": ["ate", "l1-error"], "policies": default}) == (0, 4)
+    assert pages._study_trains({"study": ["regression"], "policies": default}) == (3, 0)
+    assert pages._study_trains({"study": ["ablations"], "policies": default}) == (4, 2)  # and the default MoH{3..30}, H=30
     row = [line for line in pages._decisive_costs().splitlines() if "`results/decisive/s8-9.json`" in line]
     assert "8 of 10 policies trained before it and loaded" in row[0]
 

@@ -602,5 +602,5 @@ def test_scale_batches_from_their_own_commit_give_the_claims_row_the_figure_and_
     costs = pages._decisive_costs()
     assert costs.count("studies `scale` (points W=16)") == 2 and "(points W=32) | 0, 1 |" in costs
     default = both["config"]["policies"]
-    assert pages._study_trains({"study": ["scale"], "scale_points": ["W=16"], "policies": default}) == 4
-    assert pages._study_trains({"study": ["scale"], "scale_points": ["W=32"], "policies": default}) == 0
+    assert pages._study_trains({"study": ["scale"], "scale_points": ["W=16"], "policies": default}) == (4, 0)
+    assert pages._study_trains({"study": ["scale"], "scale_points": ["W=32"], "policies": default}) == (0, 4)
