@@ -228,8 +228,8 @@ def _scale_claim(runs: list[dict], points: list[str]) -> dict:
     complete = [p for p in planned if set(planned[p]) <= set(seeds_at[p])]
     if len(complete) < len(planned):
         twice = next(p for p in planned if len(planned[p]) < len(C9_SEEDS))
-        so_far = "; ".join(f"{point} (seed{'s' * (len(seeds_at[point]) > 1)} {_seeds(seeds_at[point])}): − {c['b'].split(' at ')[0]} {_pts(c)}"
-                           for point, c, _ in parts)
+        so_far = "; ".join(f"{point} (seed{'s' * (len(seeds_at[point]) > 1)} {_seeds(seeds_at[point])}): "
+                           f"− {c['b'].split(' at ')[0]} {_pts(c)}" for point, c, _ in parts)
         return {"ours": f"interim: {len(complete)} of {len(planned)} points have their planned seeds "
                         f"({_seeds(C9_SEEDS)}; {_seeds(planned[twice])} at {twice}); so far: {so_far}", "verdict": "interim"}
     return {"ours": "; ".join(f"{point}: − {c['b'].split(' at ')[0]} {_pts(c)} ({v})" for point, c, v in parts),

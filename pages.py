@@ -167,13 +167,12 @@ def _decisive(part: str):
     return make
 
 
-GATE_STEPS = 3  # the gate's weights are read over the first 3 steps of a chunk, where every horizon is valid
-
-
 def _decisive_gate() -> str:
     """What the learned gate does in the decisive runs: each MoH policy's mean weight per horizon
     (%) over the first GATE_STEPS steps of every chunk its fixed-execution evaluation predicted, for
     the run's first training seed (a run keeps the gate weights of its first seed only)."""
+    from rollout import GATE_STEPS
+
     merged = _decisive_merged()
     tasks, seed, out = merged["tasks"], merged["config"]["seeds"][0], []
     for name, per_task in merged["gate_weights"].items():

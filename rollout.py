@@ -50,6 +50,10 @@ class NormalizedPolicy:
         return pred._replace(fused=fused, per_horizon=per_h)
 
 
+GATE_STEPS = 3
+"""The gate's weights are read over a chunk's first 3 steps, where every horizon (3 and up) is valid."""
+
+
 @dataclass
 class Rollouts:
     """The outcome of one policy on one task."""
@@ -57,7 +61,7 @@ class Rollouts:
     success: np.ndarray  # (B,) bool, one per episode seed
     out_of_steps: np.ndarray | None = None  # (B,) bool: ended at the step limit without success
     executed: list[int] = field(default_factory=list)  # K_exec of every predicted chunk
-    alpha_mean: np.ndarray | None = None  # (N, H) mean gate weights over all predictions
+    alpha_mean: np.ndarray | None = None  # (N, H) mean gate weights over all predictions (read over GATE_STEPS)
     trace: list[dict] = field(default_factory=list)  # episode 0: one entry per replanning step
 
     @property

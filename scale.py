@@ -17,7 +17,7 @@ import claims
 import figures
 import paired
 import report
-from rollout import run_record
+from rollout import GATE_STEPS, run_record
 
 # The scale study's points: (label, run-level overrides of the policy), the default run's own first
 # among the widths; then the under-trained contrast and the widest width at twice the steps.
@@ -76,7 +76,7 @@ def study_scale(ctx: StudyContext) -> dict:
                 runs.append({**run_record(f"{base} at {point}", cfg.objective, hs, "fixed", cfg.n_exec, None, seed,
                                           ctx.fixed(name, seed)), "point": point})
         gate.append(gate_summary(point, {s: (100 * np.mean([ctx.fixed(scale_policies(point, overrides)[SCALE_MOH], s)[t]
-                                                            .alpha_mean[:, :3].mean(axis=1) for t in ctx.tasks], axis=0)).tolist()
+                                                            .alpha_mean[:, :GATE_STEPS].mean(axis=1) for t in ctx.tasks], axis=0)).tolist()
                                          for s in seeds}))
     scale_figure(runs, ctx.tasks, ctx.path("fig_study_scale.png"))
     return {"runs": runs, "gate": gate, "points": [p for p, _ in points(cfg.scale_points)]}

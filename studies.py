@@ -46,7 +46,7 @@ import scale
 import toy_env
 import training
 from moh import horizons_from_stride
-from rollout import NormalizedPolicy, evaluate, run_record
+from rollout import GATE_STEPS, NormalizedPolicy, evaluate, run_record
 
 DENSE = "MoH{3..30}"
 SINGLES = ("H=10", "H=20", "H=30")
@@ -240,7 +240,7 @@ def study_max_horizon(ctx: StudyContext) -> dict:
 
 
 
-def study_gate_weights(ctx: StudyContext, steps: int = 3) -> dict:
+def study_gate_weights(ctx: StudyContext, steps: int = GATE_STEPS) -> dict:
     """Mean gate weight (%) per horizon over the first `steps` chunk steps of every prediction
     made in the fixed-execution rollouts (the executed ones), per task, with and without L_bal."""
     rows = []
