@@ -7,7 +7,8 @@ a verdict read off the 95% interval against the margin delta (`paired.MARGIN`, f
 decisive runs): "held", "not held", "level" (inside +-delta) or "undecided" (`paired.verdict`).
 These rows are the pre-named primary comparisons; every other interval on the pages is
 exploratory, and no verdict is read off a task a claim does not name. A claim that needs a study
-the run did not include says which command would decide it.
+the run did not include says which command would decide it; C9, whose batches land over several
+sittings, reads "interim" (no verdict) until all of its planned cells are in.
 """
 
 from __future__ import annotations
