@@ -52,10 +52,14 @@ STUDY_CLAIMS = [
 C5_ORDER = ["+MoH (full)", "+MoH without L_bal", "+MoH, average fusion", "+loss reweighting, no MoH",
             "+MoH, 10 identical horizons (all 30)"]
 C5_LEVEL = ("+MoH, 10 identical horizons (all 30)", "baseline H=30")
-# C9's planned cells (docs/decisions.md, 2026-12-17): training seeds 0-4 at every scale point, the
-# first three of them at twice the steps. It runs in batches over several sittings; until every
-# cell is in, its row is interim: the differences so far, and no verdict.
-C9_SEEDS = (0, 1, 2, 3, 4)
+# The decisive runs' planned training seeds by claim (docs/decisions.md, "The decisive runs"), on
+# their episodes (from seed DECISIVE_EVAL_SEED). Their batches land over several sittings; until a
+# row's planned seeds are all in (C9: at every scale point, the first three at twice the steps),
+# it reads "interim": the differences so far and no verdict, so that no verdict is read off the
+# batches that happen to be in. Elsewhere a study row is read on the seeds its run has.
+DECISIVE_EVAL_SEED = 300_000
+PLANNED_SEEDS = {"C5": (2, 3, 4, 5, 6), "C6": (2, 3, 4, 5, 6), "C7": (2, 3, 4, 5, 6), "C8": (2, 3, 4, 5, 6),
+                 "C9": (0, 1, 2, 3, 4), "mazes": (0, 1, 2, 3, 4)}
 
 
 def default_comparisons(runs: list[dict], tasks: list[str], n_exec: int) -> list[dict]:
@@ -170,11 +174,24 @@ def _sized(runs: list[dict], parts: list[tuple[dict, str]], task: str = "average
     return "; ".join(f"{c['a']} − {c['b']}: {e}" for c, e in sized)
 
 
-def study_claims(studies: dict) -> dict[str, dict]:
+def _row(parts: list[tuple[str, str]], evidence: str = "—") -> dict:
+    """A study claim's row from its parts (text, verdict): each part's verdict named where there
+    are several, the claim's combined (`_combined`); "so_far" is the text without verdicts."""
+    return {"ours": "; ".join(f"{t} ({v})" if len(parts) > 1 else t for t, v in parts),
+            "so_far": "; ".join(t for t, _ in parts), "verdict": _combined([v for _, v in parts]), "evidence": evidence}
+
+
+def interim(row: dict, status: str) -> dict:
+    """A row whose planned seeds are not all in: what it has so far, and no verdict."""
+    return {"ours": f"interim: {status}; so far: {row['so_far']}", "so_far": row["so_far"], "verdict": "interim",
+            "evidence": "—"}
+
+
+def study_claims(studies: dict, c9_seeds=None) -> dict[str, dict]:
     """C5, C6, C8 and C9 decided on a `--study` results.json's runs, C7 on its l1 errors (a
     t-interval over training seeds of the per-seed H=30 - H=10 error on held-out demonstrations,
-    averaged over the tasks); each only where its study ran, C9 "interim" until all its planned
-    batches are in. id -> {"ours", "verdict"}."""
+    averaged over the tasks); each only where its study ran; C9 "interim" until every scale point
+    holds `c9_seeds` (default: every seed its runs hold). id -> {"ours", "so_far", "verdict", "evidence"}."""
     rows = {}
     if "ablations" in studies:
         runs = studies["ablations"]["runs"]
@@ -182,62 +199,59 @@ def study_claims(studies: dict) -> dict[str, dict]:
         order = [(a, b, "superior") for a, b in zip(C5_ORDER, C5_ORDER[1:])] + [(*C5_LEVEL, "level")]
         parts = [(paired.compare(runs, a, b, tasks, only=["average"])[0], kind) for a, b, kind in order]
         verdicts = [paired.verdict(c["ci95"], +1, kind) for c, kind in parts]
-        rows["C5"] = {"ours": "; ".join(f"{c['a']} − {c['b']}: {_pts(c)} ({v})" for (c, _), v in zip(parts, verdicts)),
-                      "verdict": _combined(verdicts), "evidence": _sized(runs, [(c, v) for (c, _), v in zip(parts, verdicts)])}
+        rows["C5"] = _row([(f"{c['a']} − {c['b']}: {_pts(c)}", v) for (c, _), v in zip(parts, verdicts)],
+                          _sized(runs, [(c, v) for (c, _), v in zip(parts, verdicts)]))
     if "ate" in studies:
         runs = studies["ate"]["runs"]
         (c,) = paired.compare(runs, "baseline H=30 + ATE", "baseline H=30", list(runs[0]["outcomes"]), only=["push-park"])
         v = paired.verdict(c["ci95"], -1)
-        rows["C6"] = {"ours": f"H=30 + ATE − H=30 on push-park: {_pts(c)}", "verdict": v,
-                      "evidence": _sized(runs, [(c, v)], "push-park")}
+        rows["C6"] = _row([(f"H=30 + ATE − H=30 on push-park: {_pts(c)}", v)], _sized(runs, [(c, v)], "push-park"))
     if "l1-error" in studies:
         err = {(r["name"], r["split"]): np.mean(list(r["l1_cm"].values()), axis=0) for r in studies["l1-error"]["rows"]}
         d = err["H=30", "held-out"] - err["H=10", "held-out"]  # cm, one per training seed
         half = paired.half_width_over_seeds(d)
         half = np.inf if half is None else half
         ci = (d.mean() - half, d.mean() + half)
-        rows["C7"] = {"ours": f"l1 error of the first 5 actions, H=30 − H=10, held-out: {d.mean():+.2f} cm "
-                              f"[{ci[0]:+.2f}, {ci[1]:+.2f}]", "verdict": paired.verdict(ci, +1, margin=0.0)}
+        rows["C7"] = _row([(f"l1 error of the first 5 actions, H=30 − H=10, held-out: {d.mean():+.2f} cm "
+                            f"[{ci[0]:+.2f}, {ci[1]:+.2f}]", paired.verdict(ci, +1, margin=0.0))])
     if "regression" in studies:
         runs = studies["regression"]["runs"]
         tasks = list(runs[0]["outcomes"])
         parts = [paired.compare(runs, "pi_reg MoH{3..30}", b, tasks, only=["average"])[0]
                  for b in ("pi_reg H=10", "pi_reg H=30")]
         verdicts = [paired.verdict(c["ci95"], +1) for c in parts]
-        rows["C8"] = {"ours": "; ".join(f"{c['a']} − {c['b']}: {_pts(c)} ({v})" for c, v in zip(parts, verdicts)),
-                      "verdict": _combined(verdicts), "evidence": _sized(runs, list(zip(parts, verdicts)))}
+        rows["C8"] = _row([(f"{c['a']} − {c['b']}: {_pts(c)}", v) for c, v in zip(parts, verdicts)],
+                          _sized(runs, list(zip(parts, verdicts))))
     if "scale" in studies:
-        rows["C9"] = _scale_claim(studies["scale"]["runs"], studies["scale"]["points"])
+        rows["C9"] = _scale_claim(studies["scale"]["runs"], studies["scale"]["points"], c9_seeds)
     return rows
 
 
-def _scale_claim(runs: list[dict], points: list[str]) -> dict:
+def _scale_claim(runs: list[dict], points: list[str], seeds=None) -> dict:
     """C9: at each scale point, MoH{10,20,30} - that point's best single horizon, non-inferior
-    within delta; a verdict only once every point holds its planned seeds (C9_SEEDS), else interim."""
+    within delta; interim until every point holds `seeds` (the first three at twice the steps)."""
     import scale  # here, not at the top: scale imports this module
 
     tasks, parts = list(runs[0]["outcomes"]), []
-    for point in points:
-        if not any(r["point"] == point for r in runs):
-            continue
+    seeds = sorted(seeds if seeds is not None else {r["seed"] for r in runs})
+    seeds_at = {p: sorted({r["seed"] for r in runs if r["point"] == p}) for p, _ in scale.SCALE_POINTS}
+    planned = {p: seeds[:scale.TWICE_SEEDS] if o.get("steps_factor", 1) > 1 else seeds for p, o in scale.SCALE_POINTS}
+    complete = [p for p in planned if set(planned[p]) <= set(seeds_at[p])]
+    for point in (p for p in points if seeds_at.get(p)):
         best = f"{best_single_at(runs, point)} at {point}"
         (c,) = paired.compare(runs, f"MoH{{10,20,30}} at {point}", best, tasks, only=["average"])
-        parts.append((point, c, paired.verdict(c["ci95"], +1, "non-inferior")))
-    seeds_at = {p: sorted({r["seed"] for r in runs if r["point"] == p}) for p, _ in scale.SCALE_POINTS}
-    planned = {p: list(C9_SEEDS[:scale.TWICE_SEEDS] if o.get("steps_factor", 1) > 1 else C9_SEEDS)
-               for p, o in scale.SCALE_POINTS}
-    complete = [p for p in planned if set(planned[p]) <= set(seeds_at[p])]
-    if len(complete) < len(planned):
-        twice = next(p for p in planned if len(planned[p]) < len(C9_SEEDS))
-        so_far = "; ".join(f"{point} (seed{'s' * (len(seeds_at[point]) > 1)} {_seeds(seeds_at[point])}): "
-                           f"− {c['b'].split(' at ')[0]} {_pts(c)}" for point, c, _ in parts)
-        return {"ours": f"interim: {len(complete)} of {len(planned)} points have their planned seeds "
-                        f"({_seeds(C9_SEEDS)}; {_seeds(planned[twice])} at {twice}); so far: {so_far}", "verdict": "interim"}
-    return {"ours": "; ".join(f"{point}: − {c['b'].split(' at ')[0]} {_pts(c)} ({v})" for point, c, v in parts),
-            "verdict": _combined([v for _, _, v in parts]), "evidence": _sized(runs, [(c, v) for _, c, v in parts])}
+        held = f" (seed{'s' * (len(seeds_at[point]) > 1)} {seed_list(seeds_at[point])})" if len(complete) < len(planned) else ""
+        parts.append((point, c, f"{point}{held}: − {c['b'].split(' at ')[0]} {_pts(c)}",
+                      paired.verdict(c["ci95"], +1, "non-inferior")))
+    row = _row([(text, v) for _, _, text, v in parts], _sized(runs, [(c, v) for _, c, _, v in parts]))
+    if len(complete) == len(planned):
+        return row
+    twice = next(p for p, o in scale.SCALE_POINTS if o.get("steps_factor", 1) > 1)
+    return interim(row, f"{len(complete)} of {len(planned)} points have their planned seeds "
+                        f"({seed_list(seeds)}; {seed_list(planned[twice])} at {twice})")
 
 
-def _seeds(seeds) -> str:
+def seed_list(seeds) -> str:
     """Training seeds as a reader writes them: "0–4" for a run of consecutive seeds, else "0, 2"."""
     seeds = sorted(seeds)
     if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[-1] + 1)):
@@ -280,12 +294,12 @@ MAZE_TASKS = {"reach": "Medium", "push-park": "Large"}
 
 def maze_claims_markdown(result: dict | None, missing: list[str] = ()) -> str:
     """C1-C4 on PointMaze: `result` holds Medium and Large joined (runs, tasks, config); None with
-    `missing` (what is not in yet) gives the table as one row saying so."""
+    `missing` (what is not in yet: a maze folder, and what it holds) gives the table as one row saying so."""
     lines = _header()
     if result is None:
         lines.append("| C1–C4 | the toy's C1a–C4b, C1a on Medium and C1b on Large | as the toy's | not run yet | — | — |")
-        return ("\n".join(lines) + "\n\nPointMaze Medium and Large, read once both are in; no batch yet in "
-                + ", ".join(missing) + ".\n")
+        return ("\n".join(lines) + "\n\nPointMaze Medium and Large, read once both hold their planned training seeds; "
+                "not yet: " + ", ".join(missing) + ".\n")
     if sorted(result["tasks"]) != sorted(MAZE_TASKS.values()):
         raise ValueError(f"result: expected the mazes {sorted(MAZE_TASKS.values())} joined, got tasks {result['tasks']}")
     cfg = result["config"]
@@ -302,7 +316,12 @@ def claims_markdown(result: dict, studies_results: list[dict] = ()) -> str:
     training seeds of its own (studies run apart); no claim may be decided by two of them."""
     decided, seeds_of = {}, []
     for group in studies_results:
-        rows = study_claims(group["studies"])
+        plan = PLANNED_SEEDS if group["config"].get("eval_seed") == DECISIVE_EVAL_SEED else {}
+        rows = study_claims(group["studies"], plan.get("C9"))
+        have = group["config"]["seeds"]
+        for cid in [c for c in rows if c != "C9" and not set(plan.get(c, ())) <= set(have)]:
+            rows[cid] = interim(rows[cid], f"training seed{'s' * (len(have) > 1)} {seed_list(have)} of the planned "
+                                           f"{seed_list(plan[cid])}")
         if set(rows) & set(decided):
             raise ValueError(f"studies_results: {sorted(set(rows) & set(decided))} decided by two study results")
         decided.update(rows)
@@ -320,8 +339,10 @@ def claims_markdown(result: dict, studies_results: list[dict] = ()) -> str:
     source = "; ".join([f"C1–C4: {_spread(cfg)}"] + [f"{', '.join(ids)}: {_spread(c)}" for ids, c in seeds_of])
     return ("\n".join(lines) + f"\n\n{cfg['episodes_per_task']} episodes per task from seed {cfg['eval_seed']}; "
             f"intervals over {source} (`paired.py`); δ = {delta:.0f} points: **level** means the interval lies "
-            "inside ±δ (for C5's last part, equality is the claim). These are the pre-named primary comparisons; "
-            "every other interval on the pages is exploratory.\n")
+            "inside ±δ (for C5's last part, equality is the claim)"
+            + ("; **interim**: the row's planned training seeds are not all in, so no verdict is read yet"
+               if any(row["verdict"] == "interim" for row in decided.values()) else "")
+            + ". These are the pre-named primary comparisons; every other interval on the pages is exploratory.\n")
 
 
 if __name__ == "__main__":

@@ -212,12 +212,16 @@ def _decisive_mazes() -> dict[str, dict]:
 
 
 def _maze_claims() -> str:
-    """PointMaze's Claims table (`claims.maze_claims_markdown`) on Medium and Large joined."""
+    """PointMaze's Claims table (`claims.maze_claims_markdown`) on Medium and Large joined, once both
+    hold their planned training seeds (on the decisive episodes; `claims.PLANNED_SEEDS`)."""
     import claims
     import ledger
 
-    mazes, want = _decisive_mazes(), list(claims.MAZE_TASKS.values())
-    missing = [f"{MAZES}/{m}/" for m in want if m not in mazes]
+    mazes, want, plan = _decisive_mazes(), list(claims.MAZE_TASKS.values()), claims.PLANNED_SEEDS["mazes"]
+    missing = [f"{MAZES}/{m}/ (no batch)" if m not in mazes else
+               f"{MAZES}/{m}/ (training seeds {claims.seed_list(mazes[m]['config']['seeds'])} of {claims.seed_list(plan)})"
+               for m in want if m not in mazes or (mazes[m]["config"]["eval_seed"] == claims.DECISIVE_EVAL_SEED
+                                                   and not set(plan) <= set(mazes[m]["config"]["seeds"]))]
     if missing:
         return claims.maze_claims_markdown(None, missing)
     runs, tasks = ledger.merge_tasks([(m, mazes[m]) for m in want])

@@ -268,18 +268,21 @@ def test_c9_has_no_verdict_until_every_scale_point_holds_its_planned_seeds(runs)
 
     both = json.loads(runs["both"].read_text())  # seeds 0, 1; seeds 2-5 relabel their records
     both = {**both, "runs": both["runs"] + [{**r, "seed": r["seed"] + k} for k in (2, 4) for r in both["runs"]]}
-    plan = {p: list(claims.C9_SEEDS[:scale.TWICE_SEEDS] if o.get("steps_factor", 1) > 1 else claims.C9_SEEDS)
-            for p, o in scale.SCALE_POINTS}
+    seeds = list(claims.PLANNED_SEEDS["C9"])
+    plan = {p: seeds[:scale.TWICE_SEEDS] if o.get("steps_factor", 1) > 1 else seeds for p, o in scale.SCALE_POINTS}
     res = _scale_result(both, plan)
-    full = claims.study_claims(res["studies"])["C9"]
+    full = claims.study_claims(res["studies"], seeds)["C9"]
     assert full["verdict"] in claims.paired.VERDICTS and full["ours"].count("(") == len(plan)  # a verdict per point
     for short in ({**plan, "W=64": [0, 1, 2, 3]}, {p: v for p, v in plan.items() if p != "W=16"},
                   {**plan, "W=128, 2x steps": [0, 1]}):
-        row = claims.study_claims(_scale_result(both, short)["studies"])["C9"]
-        assert row["verdict"] == "interim" and "evidence" not in row
+        row = claims.study_claims(_scale_result(both, short)["studies"], seeds)["C9"]
+        assert row["verdict"] == "interim" and row["evidence"] == "—"
         assert row["ours"].startswith("interim: 5 of 6 points have their planned seeds (0–4; 0–2 at W=128, 2x steps)")
-    extra = claims.study_claims(_scale_result(both, {**plan, "W=128, 2x steps": [0, 1, 2, 3]})["studies"])["C9"]
+    extra = claims.study_claims(_scale_result(both, {**plan, "W=128, 2x steps": [0, 1, 2, 3]})["studies"], seeds)["C9"]
     assert extra["verdict"] in claims.paired.VERDICTS  # more seeds than planned still read
+    two = {p: [0, 1] for p in plan}  # without a plan: complete on the seeds its run holds
+    assert claims.study_claims(_scale_result(both, two)["studies"])["C9"]["verdict"] in claims.paired.VERDICTS
+    assert claims.study_claims(_scale_result(both, two)["studies"], seeds)["C9"]["verdict"] == "interim"
     (twice,) = [c for c in res["studies"]["scale"]["comparisons"] if c["task"] == "average"
                 and (c["a"], c["b"]) == ("H=10 at W=128, 2x steps", "H=10 at W=128")]
     assert twice["seeds"] == 3  # paired on the three seeds the twice-the-steps point trains
@@ -527,6 +530,15 @@ def test_claims_read_studies_run_apart_each_on_its_own_seeds_and_never_one_claim
     assert rows["C8"].count("95 % range of the seed variance") == 2 and "− pi_reg H=30: " in rows["C8"].split("**")[-1]
     with pytest.raises(ValueError, match=r"studies_results: \['C6'\] decided by two"):
         claims.claims_markdown(res, [ate, ate])
+    # on the decisive episodes a row waits for its planned seeds (2-6): C8 on 4-6 is interim, no verdict
+    decisive = {**reg, "config": {**reg["config"], "eval_seed": claims.DECISIVE_EVAL_SEED}}
+    rows = {line.split(" | ")[0].strip("| "): line for line in claims.claims_markdown(res, [ate, decisive]).splitlines()
+            if line.startswith("| C")}
+    assert "| interim: training seeds 4–6 of the planned 2–6; so far: pi_reg MoH{3..30} − pi_reg H=10: " in rows["C8"]
+    assert "**interim** | — |" in rows["C8"] and "(undecided)" not in rows["C8"] and "**undecided**" in rows["C6"]
+    full = {**decisive, "config": {**decisive["config"], "seeds": [2, 3, 4, 5, 6]},
+            "studies": {"regression": {"runs": runs_of(["pi_reg MoH{3..30}", "pi_reg H=10", "pi_reg H=30"], range(2, 7))}}}
+    assert "**interim**" not in claims.claims_markdown(res, [ate, full])
 
 
 def _as_maze(res: dict, maze: str, task: str) -> dict:
@@ -570,10 +582,16 @@ def test_maze_pages_wait_for_both_mazes_then_paste_their_claims_tables_and_costs
         (tmp_path / pages.MAZES / maze).mkdir(parents=True)
         (tmp_path / pages.MAZES / maze / "s0-1.json").write_text(json.dumps(_as_maze(res, maze, task)))
         if maze == "Medium":
-            assert "no batch yet in results/decisive/mazes/Large/" in pages._maze_claims()
+            assert "not yet: results/decisive/mazes/Large/ (no batch)" in pages._maze_claims()
             assert "| policy | Medium | average |" in pages._maze_tables()  # one maze: its own run's tables
     table = pages._maze_claims()
     assert "not run yet" not in table and "H=10 − H=30 on Medium:" in table and "H=30 − H=10 on Large:" in table
+    for maze, task in (("Medium", "reach"), ("Large", "push-park")):  # on the decisive episodes: wait for 0-4
+        decisive = _as_maze(res, maze, task)
+        decisive["config"]["eval_seed"] = claims.DECISIVE_EVAL_SEED
+        (tmp_path / pages.MAZES / maze / "s0-1.json").write_text(json.dumps(decisive))
+    assert "not yet: results/decisive/mazes/Medium/ (training seeds 0, 1 of 0–4), results/decisive/mazes/Large/ " \
+           "(training seeds 0, 1 of 0–4)." in pages._maze_claims()
     assert "| Medium | Large | average |" in pages._maze_tables()
     costs = pages._decisive_costs()
     assert "`results/decisive/mazes/Medium/s0-1.json` | PointMaze Medium" in costs
