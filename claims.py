@@ -240,10 +240,10 @@ def _scale_claim(runs: list[dict], points: list[str], seeds=None) -> dict:
     for point in (p for p in points if seeds_at.get(p)):
         best = f"{best_single_at(runs, point)} at {point}"
         (c,) = paired.compare(runs, f"MoH{{10,20,30}} at {point}", best, tasks, only=["average"])
-        held = f" (seed{'s' * (len(seeds_at[point]) > 1)} {seed_list(seeds_at[point])})" if len(complete) < len(planned) else ""
-        parts.append((point, c, f"{point}{held}: − {c['b'].split(' at ')[0]} {_pts(c)}",
+        which = f" (seed{'s' * (len(seeds_at[point]) > 1)} {seed_list(seeds_at[point])})" if len(complete) < len(planned) else ""
+        parts.append((c, f"{point}{which}: − {c['b'].split(' at ')[0]} {_pts(c)}",
                       paired.verdict(c["ci95"], +1, "non-inferior")))
-    row = _row([(text, v) for _, _, text, v in parts], _sized(runs, [(c, v) for _, c, _, v in parts]))
+    row = _row([(text, v) for _, text, v in parts], _sized(runs, [(c, v) for c, _, v in parts]))
     if len(complete) == len(planned):
         return row
     twice = next(p for p, o in scale.SCALE_POINTS if o.get("steps_factor", 1) > 1)
