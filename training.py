@@ -158,11 +158,12 @@ _DATASETS: dict[tuple, Dataset] = {}  # built once per process and setting (work
 def for_objective(cfg, objective: str | None, spec: dict | None = None):
     """cfg with another objective (None keeps --objective), e.g. for the regression study, and with
     a policy spec's run-level overrides: "width" (W) and "steps_factor" (train_steps times it, for
-    the scale study's under-trained and twice-trained points)."""
+    the scale study's under-trained and twice-trained points). It is one policy's training config,
+    so the run's studies are not in it (nor their guards: the scale study's run keeps width 32)."""
     spec = spec or {}
     steps = max(1, round(cfg.train_steps * spec["steps_factor"])) if "steps_factor" in spec else cfg.train_steps
     return dataclasses.replace(cfg, objective=objective or cfg.objective, width=spec.get("width", cfg.width),
-                               train_steps=steps)
+                               train_steps=steps, study=[], scale_points=[])
 
 
 RUN_OVERRIDES = ("width", "steps_factor")  # keys of a policy spec that change the run's settings, not PolicyConfig's

@@ -181,6 +181,18 @@ def test_every_study_policy_has_a_distinct_checkpoint_name():
         assert all(tt.SPECS[n]["horizons"] for n, _ in tt.studies.needs(study)), study
 
 
+def test_a_scale_point_of_another_width_trains_at_full_settings_without_tripping_the_runs_width_guard():
+    """The run of `--study scale` keeps width 32 (a --width would be ignored); each point's policy
+    config (`training.for_objective`) is that policy's own, with the point's width, not the run's."""
+    cfg = tt.Config(study=["scale"], scale_points=["W=16"], train_steps=24_000)  # not quick
+    trainer = training.Trainer(cfg, tt.SPECS)
+    derived = training.for_objective(cfg, None, tt.SPECS["MoH{10,20,30} @W=16"])
+    assert (derived.width, derived.train_steps, derived.study) == (16, 24_000, [])
+    assert trainer.cost("MoH{10,20,30} @W=16") == trainer.cost("MoH{10,20,30}") / 2  # half the width
+    with pytest.raises(ValueError, match="^--width: the scale study sets the width"):
+        tt.Config(study=["scale"], width=16)
+
+
 def test_an_unknown_flag_is_an_error():
     with pytest.raises(SystemExit):
         tt.parse_config(["--trian-steps", "5"])
