@@ -168,7 +168,7 @@ def require_comparable(results: list[tuple[str, dict]], groups: tuple[str, ...])
                                      f"differ in {group} cannot be combined")
 
 
-OWN_COMMIT = {"scale": "97b4b41"}
+OWN_COMMIT = {"scale": "a67fdb8"}
 """Studies whose decisive batches run from a commit of their own (docs/decisions.md, "C9 in batches of
 scale points"): read beside the default runs of another fingerprint when every batch ran from it."""
 
