@@ -7,8 +7,8 @@ a verdict read off the 95% interval against the margin delta (`paired.MARGIN`, f
 decisive runs): "held", "not held", "level" (inside +-delta) or "undecided" (`paired.verdict`).
 These rows are the pre-named primary comparisons; every other interval on the pages is
 exploratory, and no verdict is read off a task a claim does not name. A claim that needs a study
-the run did not include says which command would decide it; C9, whose batches land over several
-sittings, reads "interim" (no verdict) until all of its planned cells are in.
+the run did not include says which command would decide it. On the decisive episodes a study row
+reads "interim" (no verdict) until all of its planned seeds are in (`PLANNED_SEEDS`).
 """
 
 from __future__ import annotations
@@ -187,12 +187,13 @@ def interim(row: dict, status: str) -> dict:
             "evidence": "—"}
 
 
-def study_claims(studies: dict, c9_seeds=None) -> dict[str, dict]:
+def study_claims(studies: dict, seeds=(), plan: dict | None = None) -> dict[str, dict]:
     """C5, C6, C8 and C9 decided on a `--study` results.json's runs, C7 on its l1 errors (a
     t-interval over training seeds of the per-seed H=30 - H=10 error on held-out demonstrations,
-    averaged over the tasks); each only where its study ran; C9 "interim" until every scale point
-    holds `c9_seeds` (default: every seed its runs hold). id -> {"ours", "so_far", "verdict", "evidence"}."""
-    rows = {}
+    averaged over the tasks); each only where its study ran. A row whose `plan` (claim -> planned
+    seeds) lists a seed the run's `seeds` lack is interim; C9 is interim until every scale point
+    holds its planned seeds (no plan: every seed its runs hold). id -> {"ours", "so_far", "verdict", "evidence"}."""
+    plan, rows = plan or {}, {}
     if "ablations" in studies:
         runs = studies["ablations"]["runs"]
         tasks = list(runs[0]["outcomes"])
@@ -223,7 +224,10 @@ def study_claims(studies: dict, c9_seeds=None) -> dict[str, dict]:
         rows["C8"] = _row([(f"{c['a']} − {c['b']}: {_pts(c)}", v) for c, v in zip(parts, verdicts)],
                           _sized(runs, list(zip(parts, verdicts))))
     if "scale" in studies:
-        rows["C9"] = _scale_claim(studies["scale"]["runs"], studies["scale"]["points"], c9_seeds)
+        rows["C9"] = _scale_claim(studies["scale"]["runs"], studies["scale"]["points"], plan.get("C9"))
+    for cid in [c for c in rows if c != "C9" and not set(plan.get(c, ())) <= set(seeds)]:
+        rows[cid] = interim(rows[cid], f"training seed{'s' * (len(seeds) > 1)} {seed_list(seeds)} of the planned "
+                                       f"{seed_list(plan[cid])}")
     return rows
 
 
@@ -237,14 +241,15 @@ def _scale_claim(runs: list[dict], points: list[str], seeds=None) -> dict:
     seeds_at = {p: sorted({r["seed"] for r in runs if r["point"] == p}) for p, _ in scale.SCALE_POINTS}
     planned = {p: seeds[:scale.TWICE_SEEDS] if o.get("steps_factor", 1) > 1 else seeds for p, o in scale.SCALE_POINTS}
     complete = [p for p in planned if set(planned[p]) <= set(seeds_at[p])]
+    done = len(complete) == len(planned)
     for point in (p for p in points if seeds_at.get(p)):
         best = f"{best_single_at(runs, point)} at {point}"
         (c,) = paired.compare(runs, f"MoH{{10,20,30}} at {point}", best, tasks, only=["average"])
-        which = f" (seed{'s' * (len(seeds_at[point]) > 1)} {seed_list(seeds_at[point])})" if len(complete) < len(planned) else ""
+        which = "" if done else f" (seed{'s' * (len(seeds_at[point]) > 1)} {seed_list(seeds_at[point])})"
         parts.append((c, f"{point}{which}: − {c['b'].split(' at ')[0]} {_pts(c)}",
                       paired.verdict(c["ci95"], +1, "non-inferior")))
-    row = _row([(text, v) for _, text, v in parts], _sized(runs, [(c, v) for c, _, v in parts]))
-    if len(complete) == len(planned):
+    row = _row([(text, v) for _, text, v in parts], _sized(runs, [(c, v) for c, _, v in parts]) if done else "—")
+    if done:
         return row
     twice = next(p for p, o in scale.SCALE_POINTS if o.get("steps_factor", 1) > 1)
     return interim(row, f"{len(complete)} of {len(planned)} points have their planned seeds "
@@ -316,12 +321,8 @@ def claims_markdown(result: dict, studies_results: list[dict] = ()) -> str:
     training seeds of its own (studies run apart); no claim may be decided by two of them."""
     decided, seeds_of = {}, []
     for group in studies_results:
-        plan = PLANNED_SEEDS if group["config"].get("eval_seed") == DECISIVE_EVAL_SEED else {}
-        rows = study_claims(group["studies"], plan.get("C9"))
-        have = group["config"]["seeds"]
-        for cid in [c for c in rows if c != "C9" and not set(plan.get(c, ())) <= set(have)]:
-            rows[cid] = interim(rows[cid], f"training seed{'s' * (len(have) > 1)} {seed_list(have)} of the planned "
-                                           f"{seed_list(plan[cid])}")
+        decisive = group["config"].get("eval_seed") == DECISIVE_EVAL_SEED
+        rows = study_claims(group["studies"], group["config"]["seeds"], PLANNED_SEEDS if decisive else None)
         if set(rows) & set(decided):
             raise ValueError(f"studies_results: {sorted(set(rows) & set(decided))} decided by two study results")
         decided.update(rows)

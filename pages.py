@@ -218,10 +218,14 @@ def _maze_claims() -> str:
     import ledger
 
     mazes, want, plan = _decisive_mazes(), list(claims.MAZE_TASKS.values()), claims.PLANNED_SEEDS["mazes"]
-    missing = [f"{MAZES}/{m}/ (no batch)" if m not in mazes else
-               f"{MAZES}/{m}/ (training seeds {claims.seed_list(mazes[m]['config']['seeds'])} of {claims.seed_list(plan)})"
-               for m in want if m not in mazes or (mazes[m]["config"]["eval_seed"] == claims.DECISIVE_EVAL_SEED
-                                                   and not set(plan) <= set(mazes[m]["config"]["seeds"]))]
+    missing = []
+    for m in want:
+        if m not in mazes:
+            missing.append(f"{MAZES}/{m}/ (no batch)")
+            continue
+        cfg = mazes[m]["config"]
+        if cfg["eval_seed"] == claims.DECISIVE_EVAL_SEED and not set(plan) <= set(cfg["seeds"]):
+            missing.append(f"{MAZES}/{m}/ (training seeds {claims.seed_list(cfg['seeds'])} of {claims.seed_list(plan)})")
     if missing:
         return claims.maze_claims_markdown(None, missing)
     runs, tasks = ledger.merge_tasks([(m, mazes[m]) for m in want])

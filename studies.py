@@ -239,7 +239,6 @@ def study_max_horizon(ctx: StudyContext) -> dict:
     return {"runs": ctx.success_runs(MAX_HORIZON)}
 
 
-
 def study_gate_weights(ctx: StudyContext, steps: int = GATE_STEPS) -> dict:
     """Mean gate weight (%) per horizon over the first `steps` chunk steps of every prediction
     made in the fixed-execution rollouts (the executed ones), per task, with and without L_bal."""

@@ -271,18 +271,18 @@ def test_c9_has_no_verdict_until_every_scale_point_holds_its_planned_seeds(runs)
     seeds = list(claims.PLANNED_SEEDS["C9"])
     plan = {p: seeds[:scale.TWICE_SEEDS] if o.get("steps_factor", 1) > 1 else seeds for p, o in scale.SCALE_POINTS}
     res = _scale_result(both, plan)
-    full = claims.study_claims(res["studies"], seeds)["C9"]
+    full = claims.study_claims(res["studies"], plan={"C9": seeds})["C9"]
     assert full["verdict"] in claims.paired.VERDICTS and full["ours"].count("(") == len(plan)  # a verdict per point
     for short in ({**plan, "W=64": [0, 1, 2, 3]}, {p: v for p, v in plan.items() if p != "W=16"},
                   {**plan, "W=128, 2x steps": [0, 1]}):
-        row = claims.study_claims(_scale_result(both, short)["studies"], seeds)["C9"]
+        row = claims.study_claims(_scale_result(both, short)["studies"], plan={"C9": seeds})["C9"]
         assert row["verdict"] == "interim" and row["evidence"] == "—"
         assert row["ours"].startswith("interim: 5 of 6 points have their planned seeds (0–4; 0–2 at W=128, 2x steps)")
-    extra = claims.study_claims(_scale_result(both, {**plan, "W=128, 2x steps": [0, 1, 2, 3]})["studies"], seeds)["C9"]
+    extra = claims.study_claims(_scale_result(both, {**plan, "W=128, 2x steps": [0, 1, 2, 3]})["studies"], plan={"C9": seeds})["C9"]
     assert extra["verdict"] in claims.paired.VERDICTS  # more seeds than planned still read
     two = {p: [0, 1] for p in plan}  # without a plan: complete on the seeds its run holds
     assert claims.study_claims(_scale_result(both, two)["studies"])["C9"]["verdict"] in claims.paired.VERDICTS
-    assert claims.study_claims(_scale_result(both, two)["studies"], seeds)["C9"]["verdict"] == "interim"
+    assert claims.study_claims(_scale_result(both, two)["studies"], plan={"C9": seeds})["C9"]["verdict"] == "interim"
     (twice,) = [c for c in res["studies"]["scale"]["comparisons"] if c["task"] == "average"
                 and (c["a"], c["b"]) == ("H=10 at W=128, 2x steps", "H=10 at W=128")]
     assert twice["seeds"] == 3  # paired on the three seeds the twice-the-steps point trains
