@@ -25,6 +25,10 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 torch.set_num_threads(1)  # as train_toy.py: one thread per process keeps a busy core from stalling the suite
 
 
+# 2 episodes a task, not --quick's 3: evaluation is most of a quick run's time, and no test needs a third
+QUICK_RUN = ["--quick", "--episodes-per-task", "2"]
+
+
 @pytest.fixture(scope="session")
 def quick_runs(tmp_path_factory):
     """Output folders of two quick runs: "both", `python train_toy.py --quick --seeds 0 1` in a
@@ -38,10 +42,10 @@ def quick_runs(tmp_path_factory):
     for stray in (both / ".results.json.abc123.tmp", both / "checkpoints" / ".flow-H10-seed0.pt.xyz.tmp"):
         stray.write_bytes(b"")
     # the two runs overlap: the subprocess's serial phases leave a core to the in-process run
-    proc = subprocess.Popen([sys.executable, "train_toy.py", "--quick", "--seeds", "0", "1", "--out", str(both)],
+    proc = subprocess.Popen([sys.executable, "train_toy.py", *QUICK_RUN, "--seeds", "0", "1", "--out", str(both)],
                             cwd=Path(__file__).parents[1], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        tt.main(["--quick", "--jobs", "1", "--seeds", "1", "--out", str(root / "one")])
+        tt.main([*QUICK_RUN, "--jobs", "1", "--seeds", "1", "--out", str(root / "one")])
         stdout, stderr = proc.communicate(timeout=300)
     finally:
         proc.kill()

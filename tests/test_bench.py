@@ -10,7 +10,7 @@ import bench_moh  # noqa: E402
 
 
 def test_benchmark_runs_and_padded_equals_pad_free(capsys):
-    res = bench_moh.main(["--rounds", "2", "--env-seconds", "0.05", "--json"])
+    res = bench_moh.main(["--rounds", "1", "--env-seconds", "0.05", "--json"])
     assert res["token_ratio_moh3"] == 2.0 and res["token_ratio_moh10"] == 5.5
     assert res["max_abs_diff_padded_packed"] < 1e-5
     for key in ("train_ms_single", "train_ms_moh3_padded", "train_ms_moh3_packed", "train_ms_moh10_padded",

@@ -19,6 +19,7 @@ import toy_env
 import train_toy as tt
 import training
 from checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from conftest import QUICK_RUN
 from data import build_dataset, data_stats
 from policy import PolicyConfig
 
@@ -82,7 +83,7 @@ def test_workers_and_one_process_give_identical_results(quick_runs):
 
 def test_a_rerun_that_loads_checkpoints_reproduces_their_numbers(quick_runs, tmp_path, capsys):
     both = json.loads((quick_runs["both"] / "results.json").read_text())
-    again = tt.main(["--quick", "--jobs", "1", "--policies", "H=10", "H=20", "--ckpt-dir",
+    again = tt.main([*QUICK_RUN, "--jobs", "1", "--policies", "H=10", "H=20", "--ckpt-dir",
                      str(quick_runs["both"] / "checkpoints"), "--out", str(tmp_path)])
     assert "phase=train " not in capsys.readouterr().out and again["checkpoints_reused"] == 2
     assert again["runs"] == [r for r in both["runs"] if r["seed"] == 0 and r["name"] in ("H=10", "H=20")]
