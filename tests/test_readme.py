@@ -69,10 +69,10 @@ def test_every_section_made_from_committed_results_matches_them():
 def test_the_costs_table_names_every_committed_decisive_batch_with_its_own_wall_time():
     """Each batch file of results/decisive/ (and of its studies*/ folders) has one row, whose wall time is
     the file's own `wall_seconds`: a cost on the pages is read, not typed."""
-    import pages
+    import sections
     import provenance
 
-    table = pages._decisive_costs()
+    table = sections.decisive_costs()
     folders = [("results/decisive", "runs")] + [(f"results/decisive/{p.name}", "studies")
                                                 for p in (ROOT / "results/decisive").glob("studies*")]
     assert ("results/decisive/studies", "studies") in folders
@@ -87,22 +87,22 @@ def test_a_cost_row_says_which_policies_its_batch_did_not_train_in_its_own_time(
     """A study batch that trains policies of its own (π_reg for C8, the ablations for C5) is not
     labelled as one that only loaded the default batch's checkpoints; a default batch that loaded
     checkpoints trained elsewhere says how many, since its wall time leaves them out."""
-    import pages
+    import sections
 
     default = ["H=10", "H=20", "H=30", "MoH{10,20,30}", "MoH{3..30}"]
-    assert pages._study_trains({"study": ["ate", "l1-error"], "policies": default}) == (0, 4)
-    assert pages._study_trains({"study": ["regression"], "policies": default}) == (3, 0)
-    assert pages._study_trains({"study": ["ablations"], "policies": default}) == (4, 2)  # and the default MoH{3..30}, H=30
-    row = [line for line in pages._decisive_costs().splitlines() if "`results/decisive/s8-9.json`" in line]
+    assert sections.study_trains({"study": ["ate", "l1-error"], "policies": default}) == (0, 4)
+    assert sections.study_trains({"study": ["regression"], "policies": default}) == (3, 0)
+    assert sections.study_trains({"study": ["ablations"], "policies": default}) == (4, 2)  # and the default MoH{3..30}, H=30
+    row = [line for line in sections.decisive_costs().splitlines() if "`results/decisive/s8-9.json`" in line]
     assert "8 of 10 policies trained before it and loaded" in row[0]
 
 
 def test_the_gate_table_gives_each_task_a_distribution_over_the_policys_horizons():
     """Over the first steps of a chunk every horizon is valid, so a row of the pasted gate table is
     a softmax's mean: its weights sum to 100 % (to the table's rounding), one per horizon."""
-    import pages
+    import sections
 
-    tables = pages._decisive_gate().split("### Gate weights of ")[1:]
+    tables = sections.decisive_gate().split("### Gate weights of ")[1:]
     assert [t.split(" ", 1)[0] for t in tables] == ["MoH{10,20,30}", "MoH{3..30}"]
     for table, n in zip(tables, (3, 10)):
         rows = [line.strip("|").split("|") for line in table.splitlines() if line.startswith("| ") and "h=" not in line

@@ -19,6 +19,7 @@ import ledger
 import outputs
 import pages
 import provenance
+import sections
 import train_toy as tt
 import training
 from policy import PolicyConfig
@@ -576,24 +577,24 @@ def test_maze_pages_wait_for_both_mazes_then_paste_their_claims_tables_and_costs
     """Each maze folder of results/decisive/mazes/ merges on its own; the Claims table reads once
     Medium and Large are both in, and each maze batch has a row in the costs table."""
     res = json.loads(runs["both"].read_text())
-    monkeypatch.setattr(pages, "ROOT", tmp_path)
-    assert "none yet" in pages._maze_tables() and "not run yet" in pages._maze_claims()
+    monkeypatch.setattr(sections, "ROOT", tmp_path)
+    assert "none yet" in sections.maze_tables() and "not run yet" in sections.maze_claims()
     for maze, task in (("Medium", "reach"), ("Large", "push-park")):
-        (tmp_path / pages.MAZES / maze).mkdir(parents=True)
-        (tmp_path / pages.MAZES / maze / "s0-1.json").write_text(json.dumps(_as_maze(res, maze, task)))
+        (tmp_path / sections.MAZES / maze).mkdir(parents=True)
+        (tmp_path / sections.MAZES / maze / "s0-1.json").write_text(json.dumps(_as_maze(res, maze, task)))
         if maze == "Medium":
-            assert "not yet: results/decisive/mazes/Large/ (no batch)" in pages._maze_claims()
-            assert "| policy | Medium | average |" in pages._maze_tables()  # one maze: its own run's tables
-    table = pages._maze_claims()
+            assert "not yet: results/decisive/mazes/Large/ (no batch)" in sections.maze_claims()
+            assert "| policy | Medium | average |" in sections.maze_tables()  # one maze: its own run's tables
+    table = sections.maze_claims()
     assert "not run yet" not in table and "H=10 − H=30 on Medium:" in table and "H=30 − H=10 on Large:" in table
     for maze, task in (("Medium", "reach"), ("Large", "push-park")):  # on the decisive episodes: wait for 0-4
         decisive = _as_maze(res, maze, task)
         decisive["config"]["eval_seed"] = claims.DECISIVE_EVAL_SEED
-        (tmp_path / pages.MAZES / maze / "s0-1.json").write_text(json.dumps(decisive))
+        (tmp_path / sections.MAZES / maze / "s0-1.json").write_text(json.dumps(decisive))
     assert "not yet: results/decisive/mazes/Medium/ (training seeds 0, 1 of 0–4), results/decisive/mazes/Large/ " \
-           "(training seeds 0, 1 of 0–4)." in pages._maze_claims()
-    assert "| Medium | Large | average |" in pages._maze_tables()
-    costs = pages._decisive_costs()
+           "(training seeds 0, 1 of 0–4)." in sections.maze_claims()
+    assert "| Medium | Large | average |" in sections.maze_tables()
+    costs = sections.decisive_costs()
     assert "`results/decisive/mazes/Medium/s0-1.json` | PointMaze Medium" in costs
     assert "`results/decisive/mazes/Large/s0-1.json` | PointMaze Large" in costs
 
@@ -603,8 +604,8 @@ def test_scale_batches_from_their_own_commit_give_the_claims_row_the_figure_and_
     is read beside the default runs though its code differs (`provenance.OWN_COMMIT`), and gives
     C9's row, the scale figure's numbers and one cost row per batch naming its points."""
     both = json.loads(runs["both"].read_text())
-    monkeypatch.setattr(pages, "ROOT", tmp_path)
-    assert pages._scale_figure() == ""  # no batch: no figure, and none is stale
+    monkeypatch.setattr(sections, "ROOT", tmp_path)
+    assert sections.scale_figure() == ""  # no batch: no figure, and none is stale
     (tmp_path / "results/decisive/studies-scale").mkdir(parents=True)
     (tmp_path / "results/decisive/s0-1.json").write_text(json.dumps(both))
     moved = {"commit": provenance.OWN_COMMIT["scale"] + "12345", "fingerprint": "0" * 16}
@@ -613,12 +614,12 @@ def test_scale_batches_from_their_own_commit_give_the_claims_row_the_figure_and_
         res = _scale_result(both, cells)
         (tmp_path / "results/decisive/studies-scale" / name).write_text(
             json.dumps({**res, "provenance": {**res["provenance"], **moved}}))
-    claims_table = pages._decisive("claims")()
+    claims_table = sections.decisive("claims")()
     assert "| C9 |" in claims_table and "not decided by this run: `--study scale`" not in claims_table
-    data = pages._scale_figure()
+    data = sections.scale_figure()
     assert data.splitlines()[0].startswith("W=16 | H=10 | reach |") and "(2)" in data
-    costs = pages._decisive_costs()
+    costs = sections.decisive_costs()
     assert costs.count("studies `scale` (points W=16)") == 2 and "(points W=32) | 0, 1 |" in costs
     default = both["config"]["policies"]
-    assert pages._study_trains({"study": ["scale"], "scale_points": ["W=16"], "policies": default}) == (4, 0)
-    assert pages._study_trains({"study": ["scale"], "scale_points": ["W=32"], "policies": default}) == (0, 4)
+    assert sections.study_trains({"study": ["scale"], "scale_points": ["W=16"], "policies": default}) == (4, 0)
+    assert sections.study_trains({"study": ["scale"], "scale_points": ["W=32"], "policies": default}) == (0, 4)

@@ -1,0 +1,282 @@
+"""What every pasted section and figure of the pages is made of: the builders that remake each one
+from the committed results in results/ (the decisive batches merged over their seeds, the studies,
+the mazes, what each batch cost, the benchmarks' own tables).
+
+Reading order: after `ledger.py` and `claims.py`, whose merges and tables these call; `pages.py`
+pastes what they return between the pages' markers (SOURCES) and redraws the figures (FIGURES).
+Each builder reads only results/, so a fresh clone remakes every page in seconds.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent
+
+
+def learning_curve(path: Path | None = None, table: bool = True) -> str:
+    """benchmarks/learning_curve.py on results/learning-curve/: its tables, or (table=False) the
+    numbers its figure plots, drawn to `path` when one is given."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import learning_curve
+
+    files = sorted((str(p) for p in (ROOT / "results/learning-curve").glob("lc-*.json")),
+                   key=lambda f: int(f.rsplit("-", 1)[1].split(".")[0]))
+    if path is not None:
+        learning_curve.figure(files, str(path))
+    return learning_curve.markdown(files) if table else learning_curve.curve_data(files)
+
+
+def _batch_files(folder: str) -> list[Path]:
+    """The batch files sS1-S2.json (or sS.json) of `folder`, in the order of their first seed."""
+    return sorted((ROOT / folder).glob("s*.json"), key=lambda p: int(p.stem[1:].split("-")[0]))
+
+
+def _merged_batches(folder: str, kind: str) -> dict | None:
+    """The batches in `folder` (sS1-S2.json, of `kind` "runs" or "studies"), merged over their
+    training seeds as `python ledger.py seeds` merges them; None when the folder holds none."""
+    import ledger
+    import provenance
+
+    files = _batch_files(folder)
+    if not files:
+        return None
+    results = [(str(f.relative_to(ROOT)), provenance.load(f, kind)) for f in files]
+    return results[0][1] if len(results) == 1 else ledger.merge_seeds(results)
+
+
+def _decisive_merged() -> dict:
+    """The decisive default runs (results/decisive/), merged over their training seeds."""
+    merged = _merged_batches("results/decisive", "runs")
+    if merged is None:
+        raise ValueError("results/decisive/: holds no batch yet")
+    return merged
+
+
+def _study_folders() -> list[str]:
+    """results/decisive/studies/ (C6, C7) and each results/decisive/studies-NAME/ (a study run in
+    batches of its own: C8 `regression`, C5 `ablations`), in name order."""
+    return sorted(str(p.relative_to(ROOT)) for p in (ROOT / "results/decisive").glob("studies*") if p.is_dir())
+
+
+def _decisive_studies_merged(runs: dict) -> list[dict]:
+    """Each folder of study batches, merged over its seeds and read only if comparable with the
+    merged default `runs`; [] before any study batch."""
+    import provenance
+
+    groups = []
+    for folder in _study_folders():
+        merged = _merged_batches(folder, "studies")
+        if merged is not None:
+            provenance.require_beside(("results/decisive", runs), (folder, merged))
+            groups.append(merged)
+    return groups
+
+
+def decisive(part: str):
+    """The merged decisive runs' Claims table ("claims") or the run's tables."""
+    def make() -> str:
+        import claims
+        import report
+
+        merged = _decisive_merged()
+        if part == "claims":
+            return claims.claims_markdown(merged, _decisive_studies_merged(merged))
+        return report.default_run_markdown(merged)
+    return make
+
+
+def decisive_gate() -> str:
+    """What the learned gate does in the decisive runs: each MoH policy's mean weight per horizon
+    (%) over the first GATE_STEPS steps of every chunk its fixed-execution evaluation predicted, for
+    the run's first training seed (a run keeps the gate weights of its first seed only)."""
+    from rollout import GATE_STEPS
+
+    merged = _decisive_merged()
+    tasks, seed, out = merged["tasks"], merged["config"]["seeds"][0], []
+    for name, per_task in merged["gate_weights"].items():
+        hs = next(r["horizons"] for r in merged["runs"] if r["name"] == name)
+        rows = [f"| {t} | " + " | ".join(f"{100 * sum(per_task[t][i][:GATE_STEPS]) / GATE_STEPS:.1f}"
+                                        for i in range(len(hs))) + " |" for t in tasks]
+        out.append(f"### Gate weights of {name} (%, mean α over the first {GATE_STEPS} steps of every chunk "
+                   f"predicted in fixed execution, training seed {seed}; uniform: {100 / len(hs):.1f})\n\n"
+                   "| task | " + " | ".join(f"h={h}" for h in hs) + " |\n" + "| --- " * (len(hs) + 1) + "|\n"
+                   + "\n".join(rows))
+    return "\n\n".join(out) + "\n"
+
+
+def decisive_studies() -> str:
+    """The study batches' tables, each study folder merged over its seeds (`_study_folders`)."""
+    import studies
+
+    groups = _decisive_studies_merged(_decisive_merged())
+    if not groups:
+        raise ValueError("results/decisive/studies/: holds no study batch yet")
+    return "\n\n".join(studies.markdown(merged).strip() for merged in groups)
+
+
+MAZES = "results/decisive/mazes"  # one folder per maze (Medium/, Large/), each of seed batches sS1-S2.json
+
+
+def _decisive_mazes() -> dict[str, dict]:
+    """maze -> its batches merged over their training seeds, for each maze folder that holds one;
+    Medium and Large first (`claims.MAZE_TASKS`: the shorter maze first), then any other by name."""
+    import claims
+
+    order = list(claims.MAZE_TASKS.values())
+    folders = sorted((p for p in (ROOT / MAZES).glob("*") if p.is_dir()),
+                     key=lambda p: (order.index(p.name) if p.name in order else len(order), p.name))
+    merged = {f.name: _merged_batches(str(f.relative_to(ROOT)), "runs") for f in folders}
+    return {maze: res for maze, res in merged.items() if res is not None}
+
+
+def maze_claims() -> str:
+    """PointMaze's Claims table (`claims.maze_claims_markdown`) on Medium and Large joined, once both
+    hold their planned training seeds (on the decisive episodes; `claims.PLANNED_SEEDS`)."""
+    import claims
+    import ledger
+
+    mazes, want, plan = _decisive_mazes(), list(claims.MAZE_TASKS.values()), claims.PLANNED_SEEDS["mazes"]
+    missing = []
+    for m in want:
+        if m not in mazes:
+            missing.append(f"{MAZES}/{m}/ (no batch)")
+            continue
+        cfg = mazes[m]["config"]
+        if cfg["eval_seed"] == claims.DECISIVE_EVAL_SEED and not set(plan) <= set(cfg["seeds"]):
+            missing.append(f"{MAZES}/{m}/ (training seeds {claims.seed_list(cfg['seeds'])} of {claims.seed_list(plan)})")
+    if missing:
+        return claims.maze_claims_markdown(None, missing)
+    runs, tasks = ledger.merge_tasks([(m, mazes[m]) for m in want])
+    return claims.maze_claims_markdown({"runs": runs, "tasks": tasks, "config": mazes[want[0]]["config"]})
+
+
+def maze_tables() -> str:
+    """The mazes' tables: joined over the mazes once two are in, one maze's own before that."""
+    import ledger
+    import report
+
+    mazes = _decisive_mazes()
+    if not mazes:
+        return "| maze | batches |\n| --- | --- |\n" + "".join(f"| {m} | none yet |\n" for m in ("Medium", "Large"))
+    if len(mazes) == 1:
+        return report.default_run_markdown(next(iter(mazes.values())))
+    return ledger.tasks_markdown(list(mazes.items()))
+
+
+def decisive_costs() -> str:
+    """What each committed decisive batch cost, read from its own wall and phase seconds: one row
+    per batch file, the default runs first, then the study batches."""
+    import provenance
+
+    def seconds(s: float) -> str:
+        return f"{s:,.0f} s ({s / 60:,.0f} min)"
+
+    rows = ["| batch | what | training seeds | wall time | training | MoH{3..30} training, per seed |",
+            "| --- | --- | --- | --- | --- | --- |"]
+    mazes = [(f"{MAZES}/{maze}", "runs") for maze in _decisive_mazes()]
+    for folder, kind in [("results/decisive", "runs"), *mazes] + [(folder, "studies") for folder in _study_folders()]:
+        for f in _batch_files(folder):
+            res = provenance.load(f, kind)
+            cfg, phases = res["config"], res.get("phase_seconds") or {}
+            head = f"| `{f.relative_to(ROOT)}` | "
+            tail = f" | {', '.join(str(s) for s in cfg['seeds'])} | {seconds(res['wall_seconds'])} | "
+            if kind == "studies":  # a study file keeps its wall time only, not its phases
+                own, default = study_trains(cfg)
+                points = f" (points {', '.join(cfg['scale_points'])})" if cfg.get("scale_points") else ""
+                besides = (f"; {default} default ones from checkpoints where on disk, else trained inside it too"
+                           if default else "")
+                rows.append(head + "studies " + ", ".join(f"`{s}`" for s in cfg["study"]) + points + tail
+                            + (f"its own {own} policies a seed, inside the wall time{besides} | — |" if own
+                               else "none (the default batch's checkpoints) | — |"))
+                continue
+            moh = [phases[k] for k in sorted(phases) if k.startswith("train MoH{3..30} seed")]
+            per_step = ", ".join(f"{s:,.0f} s ({1000 * s / cfg['train_steps']:.0f} ms a step)" for s in moh)
+            reused = res.get("checkpoints_reused", 0)
+            what = ("default runs" if folder == "results/decisive" else f"PointMaze {Path(folder).name}") + (f" ({reused} of {reused + res['policies_trained']} policies trained before it"
+                                     " and loaded: not in its times)" if reused else "")
+            rows.append(head + what + tail + f"{seconds(phases.get('training', 0.0))} | {per_step or '—'} |")
+    if len(rows) == 2:
+        raise ValueError("results/decisive/: holds no batch yet")
+    return "\n".join(rows)
+
+
+def study_trains(cfg: dict) -> tuple[int, int]:
+    """How many policies a seed a study batch trains itself (those its studies need that are not
+    default policies of flow), and how many default ones it needs besides (from the default
+    batch's checkpoints where they were on disk, else trained inside its wall time too)."""
+    import studies
+
+    needed = {(name, objective) for study in cfg["study"] for name, objective in studies.needs(study, cfg.get("scale_points") or ())}
+    own = {name for name, objective in needed if objective is not None or name not in cfg["policies"]}
+    return len(own), len({name for name, _ in needed} - own)
+
+
+def claims_figure(path: Path | None = None) -> str:
+    """The Claims rows of the merged decisive runs as figures.claims_data gives them; drawn to
+    `path` when one is given."""
+    import claims
+    import figures
+    import paired
+
+    merged = _decisive_merged()
+    rows, cfg = claims.default_claims(merged), merged["config"]
+    if path is not None:
+        figures.claims_figure(rows, cfg["seeds"], cfg["episodes_per_task"], paired.MARGIN, path)
+    return figures.claims_data(rows, cfg["seeds"], cfg["episodes_per_task"])
+
+
+def default_output() -> str:
+    """What the default run printed (results/default/, kept by benchmarks/timings.py): the first
+    line of each phase, then its first table."""
+    printed = (ROOT / "results/default/stdout.txt").read_text().splitlines()
+    seen, picked = set(), []
+    for line in printed:
+        phase = line.split(" ", 1)[0]
+        if line.startswith("config "):
+            picked.append(line[:96] + " ...")
+        elif phase.startswith("phase=") and phase not in seen:
+            seen.add(phase)
+            picked.append(line if len(line) <= 120 else line[:116] + " ...")
+    md = (ROOT / "results/default/results.md").read_text()
+    first = md[md.index("### "):].split("\n### ", 1)[0].strip()
+    return "```\n" + "\n".join(picked) + "\n```\n\n" + first
+
+
+def committed(name: str):
+    """A table a benchmark printed, committed as it printed it."""
+    return lambda: (ROOT / "results" / name).read_text().strip()
+
+
+SOURCES = {
+    "learning-curve": learning_curve,
+    "coverage": committed("coverage.md"),
+    "bench": committed("perf/bench_moh-1.md"),
+    "bench2": committed("perf/bench_moh-2.md"),
+    "levers": committed("perf/latency_levers.md"),
+    "training-levers": committed("perf/training_levers.md"),
+    "timings": committed("perf/timings.md"),
+    "decisive-claims": decisive("claims"),
+    "decisive": decisive("tables"),
+    "decisive-gate": decisive_gate,
+    "decisive-studies": decisive_studies,
+    "decisive-costs": decisive_costs,
+    "decisive-maze-claims": maze_claims,
+    "decisive-mazes": maze_tables,
+    "default-output": default_output,
+}
+"""marker -> the function that makes its section's text from the committed results."""
+
+def scale_figure(path: Path | None = None) -> str:
+    """C9's figure from results/decisive/studies-scale/, merged: the numbers it plots ("" before a batch)."""
+    import scale
+
+    merged = _merged_batches("results/decisive/studies-scale", "studies")
+    return "" if merged is None else scale.scale_figure(merged["studies"]["scale"]["runs"], merged["tasks"], path)
+
+
+FIGURES = {"docs/fig_study_scale.png": scale_figure, "docs/fig_claims.png": claims_figure,
+           "docs/fig_learning_curve.png": lambda path=None: learning_curve(path, table=False)}
+"""figure -> the function that gives the numbers it plots (and draws it, given a path): each PNG
+carries those numbers in its Description field, so that a stale figure is found like a stale table."""
