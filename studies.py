@@ -68,6 +68,7 @@ STUDY_POLICIES: dict[str, dict] = {
     **scale.SCALE_POLICIES,  # the scale study (scale.py)
 }
 
+
 @dataclass
 class StudyContext:
     """What every study needs from `train_toy.py`."""
@@ -116,7 +117,6 @@ def study_dynamic(ctx: StudyContext) -> dict:
                                    seed, res))
     figures.dynamic_figure(runs, ctx.path("fig_study_dynamic.png"))
     return {"runs": runs}
-
 
 
 def _first_actions_l1(policy: NormalizedPolicy, demos, k: int = 5, seed: int = 0) -> float:
@@ -199,7 +199,6 @@ def study_ate(ctx: StudyContext, alpha: float = 0.1, k: int = 2) -> dict:
     return {"runs": runs, "alpha": alpha, "k": k}
 
 
-
 def study_regression(ctx: StudyContext) -> dict:
     cfg, runs = ctx.cfg, []
     for seed in cfg.seeds:
@@ -211,7 +210,6 @@ def study_regression(ctx: StudyContext) -> dict:
     return {"runs": runs}
 
 
-
 ABLATIONS = [("baseline H=30", "H=30"), ("+MoH, 10 identical horizons (all 30)", "MoH 10x{30}"),
              ("+loss reweighting, no MoH", "H=30 reweighted"), ("+MoH, average fusion", "MoH{3..30} mean fusion"),
              ("+MoH without L_bal", NO_BAL), ("+MoH (full)", DENSE)]
@@ -221,14 +219,12 @@ def study_ablations(ctx: StudyContext) -> dict:
     return {"runs": ctx.success_runs(ABLATIONS)}
 
 
-
 DENSITY = [("H=30 (single)", "H=30"), ("d=10 {10,20,30}", "MoH{10,20,30}"), ("d=5 {5,...,30}", "MoH{5..30}"),
            ("d=3 {3,...,30}", DENSE), ("d=2 {2,...,30}", "MoH{2..30}"), ("d=1 {1,...,30}", "MoH{1..30}")]
 
 
 def study_density(ctx: StudyContext) -> dict:
     return {"runs": ctx.success_runs(DENSITY)}
-
 
 
 MAX_HORIZON = [("H=10", "H=10"), ("MoH{1,...,10}", "MoH{1..10}"), ("H=30", "H=30"), ("MoH{3,...,30}", DENSE),
@@ -302,6 +298,7 @@ STUDIES = {"dynamic": study_dynamic, "l1-error": study_l1_error, "thresholds": s
            "ate": study_ate, "regression": study_regression, "ablations": study_ablations,
            "density": study_density, "max-horizon": study_max_horizon, "gate-weights": study_gate_weights,
            "scale": scale.study_scale}
+
 
 def runs_table(name: str, title: str):
     """The render function of a study whose record is its runs: a heading, then the success table.
