@@ -1,7 +1,7 @@
 """Spec of the tools around a run: what may be combined (`provenance.py`, one rule for every
 reader), the readers' one-line errors (`claims.py`, `paired.py`, `ledger.py`), pasting into the
-pages (`pages.py`) and what it pastes (`sections.py`), and a run's ownership of its output folder (`outputs.py`). Each test is one
-of the probes an adversarial user ran, named after the rule it pins."""
+pages (`pages.py`) and what it pastes (`sections.py`), and a run's ownership of its output folder
+(`outputs.py`). Each test is one of the probes an adversarial user ran, named after the rule it pins."""
 
 import copy
 import json
