@@ -9,7 +9,6 @@ large.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -232,35 +231,30 @@ def executed_chunks_figure(trace: list[dict], task: str, path) -> None:
     save_figure(fig, path)
 
 
-def rollout_gif(films: dict[str, tuple[list[np.ndarray], bool]], title: str, path, fps: int = 4) -> None:
-    """One episode per task side by side as an animated GIF (matplotlib's Pillow writer); a
-    finished episode holds its last frame."""
-    from matplotlib import animation
+def rollout_gif(films: dict[str, tuple[list[np.ndarray], bool]], title: str, path, fps: int = 4,
+                height: int = 120) -> None:
+    """One episode per task side by side as an animated GIF, each frame scaled to `height` pixels
+    under its task's name and outcome; a finished episode holds its last frame. Drawn with Pillow
+    (matplotlib's own image library) straight from the frames: a matplotlib figure redrawn per
+    frame took most of a quick run's film phase."""
+    from PIL import Image, ImageDraw, ImageFont
 
-    plt = pyplot()
-    fig, axes = plt.subplots(1, len(films), figsize=(2.2 * len(films), 2.5))
-    shown = []
-    for ax, (task, (frames, success)) in zip(np.atleast_1d(axes), films.items()):
-        shown.append(ax.imshow(frames[0]))
-        ax.set_title(f"{task}: {'success' if success else 'failure'}", fontsize=8)
-        ax.set_xticks([])
-        ax.set_yticks([])
-    fig.suptitle(title, fontsize=8)
-    n = max(len(frames) for frames, _ in films.values())
-
-    def draw(i):
-        for image, (frames, _) in zip(shown, films.values()):
-            image.set_data(frames[min(i, len(frames) - 1)])
-        return shown
-
-    movie = animation.FuncAnimation(fig, draw, frames=n, blit=False)
-
-    def save(tmp: str) -> None:  # Pillow picks the format from the name, so write NAME.tmp.gif first
-        try:
-            movie.save(tmp + ".gif", writer=animation.PillowWriter(fps=fps), dpi=60)
-            os.replace(tmp + ".gif", tmp)
-        finally:
-            Path(tmp + ".gif").unlink(missing_ok=True)
-
-    atomic_write(path, save)
-    plt.close(fig)
+    font, pad, line = ImageFont.load_default(size=10), 4, 14
+    panels = {task: [Image.fromarray(f).resize((round(f.shape[1] * height / f.shape[0]), height)) for f in frames]
+              for task, (frames, _) in films.items()}
+    width = pad + sum(shown[0].width + pad for shown in panels.values())
+    n = max(len(shown) for shown in panels.values())
+    movie = []
+    for i in range(n):
+        canvas = Image.new("RGB", (width, 2 * line + height + pad), "white")
+        draw = ImageDraw.Draw(canvas)
+        draw.text((pad, 1), title, fill="black", font=font)
+        x = pad
+        for (task, (_, success)), shown in zip(films.items(), panels.values()):
+            draw.text((x, line + 1), f"{task}: {'success' if success else 'failure'}", fill="black", font=font)
+            canvas.paste(shown[min(i, len(shown) - 1)], (x, 2 * line))
+            draw.rectangle((x - 1, 2 * line - 1, x + shown[0].width, 2 * line + height), outline="gray")
+            x += shown[0].width + pad
+        movie.append(canvas)
+    atomic_write(path, lambda tmp: movie[0].save(tmp, format="GIF", save_all=True, append_images=movie[1:],
+                                                 duration=round(1000 / fps), loop=0))

@@ -623,3 +623,23 @@ def test_scale_batches_from_their_own_commit_give_the_claims_row_the_figure_and_
     default = both["config"]["policies"]
     assert sections.study_trains({"study": ["scale"], "scale_points": ["W=16"], "policies": default}) == (4, 0)
     assert sections.study_trains({"study": ["scale"], "scale_points": ["W=32"], "policies": default}) == (0, 4)
+
+
+def test_the_rollout_gif_shows_every_task_side_by_side_and_a_finished_episode_holds_its_last_frame(tmp_path):
+    import figures
+    from PIL import Image
+
+    def frames(*colors):  # solid 20x20 frames, one per color
+        return [np.full((20, 20, 3), c, np.uint8) for c in colors]
+
+    films = {"short": (frames(10, 200), True), "long": (frames(50, 100, 150, 250), False)}
+    figures.rollout_gif(films, "title", tmp_path / "r.gif", height=40)
+    with Image.open(tmp_path / "r.gif") as im:
+        assert im.n_frames == 4 and im.size == (4 + 2 * (40 + 4), 2 * 14 + 40 + 4)
+        middle = []  # each panel's centre pixel in every frame: left "short", right "long"
+        for i in range(im.n_frames):
+            im.seek(i)
+            rgb = im.convert("RGB")
+            middle.append([rgb.getpixel((4 + 20, 2 * 14 + 20))[0], rgb.getpixel((4 + 44 + 20, 2 * 14 + 20))[0]])
+    assert middle == [[10, 50], [200, 100], [200, 150], [200, 250]]
+    assert not list(tmp_path.glob("*.tmp")), "no temporary file may be left behind"
