@@ -185,11 +185,11 @@ def decisive_costs() -> str:
             if kind == "studies":  # a study file keeps its wall time only, not its phases
                 own, default = study_trains(cfg)
                 points = f" (points {', '.join(cfg['scale_points'])})" if cfg.get("scale_points") else ""
-                besides = (f"; {default} default ones from checkpoints where on disk, else trained inside it too"
-                           if default else "")
+                besides = (f"{default} default ones from checkpoints where on disk, else trained inside it too"
+                           if default else "")  # the study file does not say which: its wall time holds both
                 rows.append(head + "studies " + ", ".join(f"`{s}`" for s in cfg["study"]) + points + tail
-                            + (f"its own {own} policies a seed, inside the wall time{besides} | — |" if own
-                               else "none (the default batch's checkpoints) | — |"))
+                            + (f"its own {own} policies a seed, inside the wall time{'; ' + besides if besides else ''} | — |"
+                               if own else f"none of its own; {besides} | — |"))
                 continue
             moh = [phases[k] for k in sorted(phases) if k.startswith("train MoH{3..30} seed")]
             per_step = ", ".join(f"{s:,.0f} s ({1000 * s / cfg['train_steps']:.0f} ms a step)" for s in moh)

@@ -85,8 +85,10 @@ def test_the_costs_table_names_every_committed_decisive_batch_with_its_own_wall_
 
 def test_a_cost_row_says_which_policies_its_batch_did_not_train_in_its_own_time():
     """A study batch that trains policies of its own (π_reg for C8, the ablations for C5) is not
-    labelled as one that only loaded the default batch's checkpoints; a default batch that loaded
-    checkpoints trained elsewhere says how many, since its wall time leaves them out."""
+    labelled as one that only loaded the default batch's checkpoints, nor is one that needs only
+    default policies (its file does not say whether they were on disk: W=32 of the scale study
+    trained its four); a default batch that loaded checkpoints trained elsewhere says how many,
+    since its wall time leaves them out."""
     import sections
 
     default = ["H=10", "H=20", "H=30", "MoH{10,20,30}", "MoH{3..30}"]
@@ -95,6 +97,8 @@ def test_a_cost_row_says_which_policies_its_batch_did_not_train_in_its_own_time(
     assert sections.study_trains({"study": ["ablations"], "policies": default}) == (4, 2)  # and the default MoH{3..30}, H=30
     row = [line for line in sections.decisive_costs().splitlines() if "`results/decisive/s8-9.json`" in line]
     assert "8 of 10 policies trained before it and loaded" in row[0]
+    row = [line for line in sections.decisive_costs().splitlines() if "studies-scale/s0-W32.json`" in line]
+    assert "none of its own; 4 default ones from checkpoints where on disk, else trained inside it too" in row[0]
 
 
 def test_the_gate_table_gives_each_task_a_distribution_over_the_policys_horizons():
