@@ -291,6 +291,19 @@ def _spread(cfg: dict) -> str:
             else f"{len(seeds)} training seeds ({seeds[0]}–{seeds[-1]}) and the episodes")
 
 
+def _group_spread(group: dict) -> str:
+    """_spread of a study result, unless it is scale batches whose points hold different seeds so far:
+    then each point's row names its own."""
+    scale = group["studies"].get("scale")
+    if scale is not None:
+        per_point = {}
+        for r in scale["runs"]:
+            per_point.setdefault(r["point"], set()).add(r["seed"])
+        if len({frozenset(s) for s in per_point.values()}) > 1:
+            return "each point's training seeds (named in its row) and the episodes"
+    return _spread(group["config"])
+
+
 # PointMaze's Claims table (fixed 2026-12-18, before any maze run of the plateau recipe; docs/decisions.md):
 # C1-C4 on Medium and Large joined (`ledger.merge_tasks`), C1a on the shorter maze, C1b on the longer,
 # C2-C4b on the average over the two mazes.
@@ -327,7 +340,7 @@ def claims_markdown(result: dict, studies_results: list[dict] = ()) -> str:
             raise ValueError(f"studies_results: {sorted(set(rows) & set(decided))} decided by two study results")
         decided.update(rows)
         if rows:
-            seeds_of.append((sorted(rows), group["config"]))
+            seeds_of.append((sorted(rows), group))
     cfg = result["config"]
     delta = 100 * paired.MARGIN
     lines = _header() + _default_lines(result)
@@ -337,7 +350,7 @@ def claims_markdown(result: dict, studies_results: list[dict] = ()) -> str:
                      if row else
                      f"| {cid} | {claim} | {paper} | not decided by this run: `--study {study}` | — | — |")
 
-    source = "; ".join([f"C1–C4: {_spread(cfg)}"] + [f"{', '.join(ids)}: {_spread(c)}" for ids, c in seeds_of])
+    source = "; ".join([f"C1–C4: {_spread(cfg)}"] + [f"{', '.join(ids)}: {_group_spread(g)}" for ids, g in seeds_of])
     return ("\n".join(lines) + f"\n\n{cfg['episodes_per_task']} episodes per task from seed {cfg['eval_seed']}; "
             f"intervals over {source} (`paired.py`); δ = {delta:.0f} points: **level** means the interval lies "
             "inside ±δ (for C5's last part, equality is the claim)"

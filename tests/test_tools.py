@@ -289,6 +289,15 @@ def test_c9_has_no_verdict_until_every_scale_point_holds_its_planned_seeds(runs)
     assert twice["seeds"] == 3  # paired on the three seeds the twice-the-steps point trains
 
 
+def test_the_claims_note_says_each_scale_point_has_its_own_seeds_while_their_seeds_differ(runs):
+    """Batches land point by point: while W=16 holds seeds 0-1 and W=32 seed 0 only, "C9: 2 training
+    seeds (0–1)" would say that every point's interval is over two seeds."""
+    both = json.loads(runs["both"].read_text())
+    uneven = claims._group_spread(_scale_result(both, {"W=16": [0, 1], "W=32": [0]}))
+    assert uneven == "each point's training seeds (named in its row) and the episodes"
+    assert claims._group_spread(_scale_result(both, {"W=16": [0, 1], "W=32": [0, 1]})) == "2 training seeds (0–1) and the episodes"
+
+
 def test_only_a_scale_result_from_its_own_commit_is_read_beside_default_runs_of_other_code(runs):
     both = json.loads(runs["both"].read_text())
 
