@@ -362,7 +362,7 @@ def claims_markdown(result: dict, studies_results: list[dict] = ()) -> str:
 if __name__ == "__main__":
     import sys
 
-    if len(sys.argv) < 2:
+    if len(sys.argv) < 2 or sys.argv[1] in ("-h", "--help"):
         raise SystemExit("usage: python claims.py RESULTS_JSON [STUDIES_JSON ...]  (a default run's results.json "
                          "and, for C5-C9, --study runs' with the same config and episodes, each deciding claims "
                          "of its own; prints the Claims table)")
