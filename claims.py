@@ -54,12 +54,15 @@ C5_ORDER = ["+MoH (full)", "+MoH without L_bal", "+MoH, average fusion", "+loss 
 C5_LEVEL = ("+MoH, 10 identical horizons (all 30)", "baseline H=30")
 # The decisive runs' planned training seeds by claim (docs/decisions.md, "The decisive runs"), on
 # their episodes (from seed DECISIVE_EVAL_SEED). Their batches land over several sittings; until a
-# row's planned seeds are all in (C9: at every scale point, the first three at twice the steps),
+# row's planned seeds are all in (C9: at every scale point, the first three at W=128 at both step counts),
 # it reads "interim": the differences so far and no verdict, so that no verdict is read off the
 # batches that happen to be in. Elsewhere a study row is read on the seeds its run has.
 DECISIVE_EVAL_SEED = 300_000
 PLANNED_SEEDS = {"C5": (2, 3, 4, 5, 6), "C6": (2, 3, 4, 5, 6), "C7": (2, 3, 4, 5, 6), "C8": (2, 3, 4, 5, 6),
                  "C9": (0, 1, 2, 3, 4), "mazes": (0, 1, 2, 3, 4)}
+# C9's points planned on the first scale.TWICE_SEEDS (three) of its seeds: twice the steps from the
+# start, W=128 since 2026-12-19 (for cost, before any W=128 result; docs/decisions.md, "C9 in batches")
+C9_THREE_SEED_POINTS = ("W=128", "W=128, 2x steps")
 
 
 def default_comparisons(runs: list[dict], tasks: list[str], n_exec: int) -> list[dict]:
@@ -233,13 +236,15 @@ def study_claims(studies: dict, seeds=(), plan: dict | None = None) -> dict[str,
 
 def _scale_claim(runs: list[dict], points: list[str], seeds=None) -> dict:
     """C9: at each scale point, MoH{10,20,30} - that point's best single horizon, non-inferior
-    within delta; interim until every point holds `seeds` (the first three at twice the steps)."""
+    within delta; interim until every point holds `seeds` (the first three at twice the steps and,
+    on the decisive plan, at W=128: C9_THREE_SEED_POINTS)."""
     import scale  # here, not at the top: scale imports this module
 
     tasks, parts = list(runs[0]["outcomes"]), []
-    seeds = sorted(seeds if seeds is not None else {r["seed"] for r in runs})
+    plan, seeds = seeds is not None, sorted(seeds if seeds is not None else {r["seed"] for r in runs})
     seeds_at = {p: sorted({r["seed"] for r in runs if r["point"] == p}) for p, _ in scale.SCALE_POINTS}
-    planned = {p: seeds[:scale.TWICE_SEEDS] if o.get("steps_factor", 1) > 1 else seeds for p, o in scale.SCALE_POINTS}
+    planned = {p: seeds[:scale.TWICE_SEEDS] if o.get("steps_factor", 1) > 1 or (plan and p in C9_THREE_SEED_POINTS)
+               else seeds for p, o in scale.SCALE_POINTS}
     complete = [p for p in planned if set(planned[p]) <= set(seeds_at[p])]
     done = len(complete) == len(planned)
     for point in (p for p in points if seeds_at.get(p)):
@@ -251,9 +256,9 @@ def _scale_claim(runs: list[dict], points: list[str], seeds=None) -> dict:
     row = _row([(text, v) for _, text, v in parts], _sized(runs, [(c, v) for c, _, v in parts]) if done else "—")
     if done:
         return row
-    twice = next(p for p, o in scale.SCALE_POINTS if o.get("steps_factor", 1) > 1)
-    return interim(row, f"{len(complete)} of {len(planned)} points have their planned seeds "
-                        f"({seed_list(seeds)}; {seed_list(planned[twice])} at {twice})")
+    short = [p for p in planned if planned[p] != seeds]
+    fewer = f"; {seed_list(planned[short[0]])} at {' and '.join(short)}" if short else ""
+    return interim(row, f"{len(complete)} of {len(planned)} points have their planned seeds ({seed_list(seeds)}{fewer})")
 
 
 def seed_list(seeds) -> str:

@@ -270,7 +270,7 @@ def test_scale_batches_of_points_and_seeds_merge_into_what_one_run_of_every_cell
 
 def test_c9_has_no_verdict_until_every_scale_point_holds_its_planned_seeds(runs):
     """C9 runs in batches over sittings: a verdict read off the first batches would be read before
-    its planned cells (seeds 0-4, 0-2 at twice the steps) are in, so until then the row is interim."""
+    its planned cells (seeds 0-4; 0-2 at W=128 at both step counts) are in, so until then the row is interim."""
     import scale
 
     both = json.loads(runs["both"].read_text())  # seeds 0, 1; seeds 2-5 relabel their records
@@ -281,10 +281,13 @@ def test_c9_has_no_verdict_until_every_scale_point_holds_its_planned_seeds(runs)
     full = claims.study_claims(res["studies"], plan={"C9": seeds})["C9"]
     assert full["verdict"] in claims.paired.VERDICTS and full["ours"].count("(") == len(plan)  # a verdict per point
     for short in ({**plan, "W=64": [0, 1, 2, 3]}, {p: v for p, v in plan.items() if p != "W=16"},
-                  {**plan, "W=128, 2x steps": [0, 1]}):
+                  {**plan, "W=128, 2x steps": [0, 1]}, {**plan, "W=128": [0, 1]}):
         row = claims.study_claims(_scale_result(both, short)["studies"], plan={"C9": seeds})["C9"]
         assert row["verdict"] == "interim" and row["evidence"] == "—"
-        assert row["ours"].startswith("interim: 5 of 6 points have their planned seeds (0–4; 0–2 at W=128, 2x steps)")
+        assert row["ours"].startswith("interim: 5 of 6 points have their planned seeds "
+                                      "(0–4; 0–2 at W=128 and W=128, 2x steps)")
+    three = claims.study_claims(_scale_result(both, {**plan, "W=128": [0, 1, 2]})["studies"], plan={"C9": seeds})["C9"]
+    assert three["verdict"] in claims.paired.VERDICTS  # W=128 is planned on seeds 0-2 (cost, 2026-12-19)
     extra = claims.study_claims(_scale_result(both, {**plan, "W=128, 2x steps": [0, 1, 2, 3]})["studies"], plan={"C9": seeds})["C9"]
     assert extra["verdict"] in claims.paired.VERDICTS  # more seeds than planned still read
     two = {p: [0, 1] for p in plan}  # without a plan: complete on the seeds its run holds
