@@ -179,14 +179,17 @@ PRESETS = {"plateau": dict(train_steps=24_000)}  # docs/benchmark.md, decision 4
 
 
 def parse_config(argv: list[str] | None = None, description: str = "") -> Config:
-    """The CLI built from Config; unknown flags are errors; --quick sets QUICK and --preset its
-    settings, unless a flag overrides them."""
+    """The CLI built from Config; unknown flags are errors; --quick sets QUICK or --preset its
+    settings (not both), unless a flag overrides them."""
     parser = parser_for(Config, description, more={
         "study": f"one or more of: {', '.join(studies.STUDIES)}, or all",
         "policies": "quote each name, e.g. --policies 'H=10' 'MoH{3..30}' (bash expands braces)",
         "preset": f"one of: {', '.join(PRESETS)}",
         "scale_points": "quoted labels, from: " + ", ".join(repr(p) for p, _ in studies.scale.SCALE_POINTS)})
     given = vars(parser.parse_args(argv))
+    if given.get("quick") and given.get("preset"):  # the preset's full-size settings would undo the smoke run's
+        raise ValueError(f"--preset: {given['preset']!r} sets full-size settings ({PRESETS.get(given['preset'])}) that "
+                         "would override --quick's; use one of --quick and --preset")
     values = {**(QUICK if given.get("quick") else {}), **PRESETS.get(given.get("preset", ""), {}), **given}
     ignored = [flag(name) for name in ("policies", "film_every") if name in given]
     if values.get("study") and ignored:

@@ -205,6 +205,13 @@ def test_quick_overrides_defaults_but_not_explicit_flags():
     assert tt.parse_config([]).width == tt.Config.width
 
 
+def test_quick_with_a_preset_is_an_error_not_a_full_size_run():
+    """The plateau preset's 24,000 steps used to win over --quick's, so a "smoke run" trained for an hour."""
+    with pytest.raises(ValueError, match="^--preset: 'plateau' sets full-size settings .* use one of --quick and --preset"):
+        tt.parse_config(["--quick", "--preset", "plateau"])
+    assert tt.parse_config(["--preset", "plateau"]).train_steps == tt.PRESETS["plateau"]["train_steps"]
+
+
 def test_every_study_runs_in_quick_mode_and_writes_its_table(all_studies_run):
     tmp_path = all_studies_run  # `--quick --study all scale`, scale points W=128 and W=128 at 2x steps
     res = json.loads((tmp_path / "results.json").read_text())
