@@ -74,16 +74,18 @@ def success_table(runs: list[dict], tasks: list[str]) -> str:
     return "\n".join(lines)
 
 
-def comparison_table(comparisons: list[dict], tasks: list[str]) -> str:
-    """Paired differences a - b in points with their 95% intervals (paired.py), one row per pair."""
+def comparison_table(comparisons: list[dict], tasks: list[str], seeds_column: bool = False) -> str:
+    """Paired differences a - b in points with their 95% intervals (paired.py), one row per pair;
+    with `seeds_column`, also how many training seeds each row pairs (where rows differ in it)."""
     rows: dict[tuple[str, str], dict] = {}
     for c in comparisons:
         rows.setdefault((c["a"], c["b"]), {})[c["task"]] = c
-    lines = [_row(["a − b", *tasks, "average"]), _row(["---"] * (len(tasks) + 2))]
+    extra = ["training seeds"] if seeds_column else []
+    lines = [_row(["a − b", *tasks, "average", *extra]), _row(["---"] * (len(tasks) + 2 + len(extra)))]
     for (a, b), cells in rows.items():
         shown = [f"{100 * c['diff']:+.1f} [{100 * c['ci95'][0]:+.1f}, {100 * c['ci95'][1]:+.1f}]" if c else ""
                  for c in (cells.get(t) for t in [*tasks, "average"])]
-        lines.append(_row([f"{a} − {b}", *shown]))
+        lines.append(_row([f"{a} − {b}", *shown, *[str(next(iter(cells.values()))["seeds"])] * len(extra)]))
     return "\n".join(lines)
 
 

@@ -307,6 +307,20 @@ def test_the_claims_note_says_each_scale_point_has_its_own_seeds_while_their_see
     assert claims._group_spread(_scale_result(both, {"W=16": [0, 1], "W=32": [0, 1]})) == "2 training seeds (0–1) and the episodes"
 
 
+def test_the_study_page_says_how_many_seeds_each_comparison_pairs_when_rows_differ(runs):
+    """Merged scale batches pair W=16 on seeds 0-1 and W=32 on seed 0: a header "over the 2 training
+    seed(s)" would pass W=32's episodes-only intervals off as two seeds' (it did, until 2026-12-19)."""
+    import studies
+
+    both = json.loads(runs["both"].read_text())
+    page = studies.markdown({**_scale_result(both, {"W=16": [0, 1], "W=32": [0]}), "wall_seconds": 1.0})
+    assert "over each row's training seeds (its last column) and the episodes" in page and "2 training seed(s)" not in page
+    rows = {line.split(" | ")[0].strip("| "): line for line in page.splitlines() if " − " in line and "at W=" in line}
+    assert rows and all(line.endswith(" | 2 |" if "W=16" in a else " | 1 |") for a, line in rows.items())
+    even = studies.markdown({**_scale_result(both, {"W=16": [0, 1], "W=32": [0, 1]}), "wall_seconds": 1.0})
+    assert "over the 2 training seed(s) and the episodes" in even and "training seeds |" not in even
+
+
 def test_only_a_scale_result_from_its_own_commit_is_read_beside_default_runs_of_other_code(runs):
     both = json.loads(runs["both"].read_text())
 
