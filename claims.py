@@ -54,7 +54,7 @@ C5_ORDER = ["+MoH (full)", "+MoH without L_bal", "+MoH, average fusion", "+loss 
 C5_LEVEL = ("+MoH, 10 identical horizons (all 30)", "baseline H=30")
 # The decisive runs' planned training seeds by claim (docs/decisions.md, "The decisive runs"), on
 # their episodes (from seed DECISIVE_EVAL_SEED). Their batches land over several sittings; until a
-# row's planned seeds are all in (C9: at every scale point, the first three at W=128 at both step counts),
+# row's planned seeds are all in (C9: at each of C9_POINTS, the first three at W=128),
 # it reads "interim": the differences so far and no verdict, so that no verdict is read off the
 # batches that happen to be in. Elsewhere a study row is read on the seeds its run has.
 DECISIVE_EVAL_SEED = 300_000
@@ -63,6 +63,10 @@ PLANNED_SEEDS = {"C5": (2, 3, 4, 5, 6), "C6": (2, 3, 4, 5, 6), "C7": (2, 3, 4, 5
 # C9's points planned on the first scale.TWICE_SEEDS (three) of its seeds: twice the steps from the
 # start, W=128 since 2026-12-19 (for cost, before any W=128 result; docs/decisions.md, "C9 in batches")
 C9_THREE_SEED_POINTS = ("W=128", "W=128, 2x steps")
+# The points C9 is read on: the issue's widths and its third of the compute. Twice the steps is the
+# plateau check beside them, exploratory (2026-12-19, before any W=128 result: one of its policies
+# trains longer than a sitting here; docs/decisions.md, "C9 in batches of scale points").
+C9_POINTS = ("W=16", "W=32", "W=64", "W=128", "W=32, 1/3 steps")
 
 
 def default_comparisons(runs: list[dict], tasks: list[str], n_exec: int) -> list[dict]:
@@ -235,19 +239,18 @@ def study_claims(studies: dict, seeds=(), plan: dict | None = None) -> dict[str,
 
 
 def _scale_claim(runs: list[dict], points: list[str], seeds=None) -> dict:
-    """C9: at each scale point, MoH{10,20,30} - that point's best single horizon, non-inferior
-    within delta; interim until every point holds `seeds` (the first three at twice the steps and,
-    on the decisive plan, at W=128: C9_THREE_SEED_POINTS)."""
+    """C9: at each of C9_POINTS, MoH{10,20,30} - that point's best single horizon, non-inferior
+    within delta; interim until every one holds `seeds` (on the decisive plan, the first three at
+    W=128: C9_THREE_SEED_POINTS)."""
     import scale  # here, not at the top: scale imports this module
 
     tasks, parts = list(runs[0]["outcomes"]), []
     plan, seeds = seeds is not None, sorted(seeds if seeds is not None else {r["seed"] for r in runs})
-    seeds_at = {p: sorted({r["seed"] for r in runs if r["point"] == p}) for p, _ in scale.SCALE_POINTS}
-    planned = {p: seeds[:scale.TWICE_SEEDS] if o.get("steps_factor", 1) > 1 or (plan and p in C9_THREE_SEED_POINTS)
-               else seeds for p, o in scale.SCALE_POINTS}
+    seeds_at = {p: sorted({r["seed"] for r in runs if r["point"] == p}) for p in C9_POINTS}
+    planned = {p: seeds[:scale.TWICE_SEEDS] if plan and p in C9_THREE_SEED_POINTS else seeds for p in C9_POINTS}
     complete = [p for p in planned if set(planned[p]) <= set(seeds_at[p])]
     done = len(complete) == len(planned)
-    for point in (p for p in points if seeds_at.get(p)):
+    for point in (p for p in points if p in C9_POINTS and seeds_at[p]):
         best = f"{best_single_at(runs, point)} at {point}"
         (c,) = paired.compare(runs, f"MoH{{10,20,30}} at {point}", best, tasks, only=["average"])
         which = "" if done else f" (seed{'s' * (len(seeds_at[point]) > 1)} {seed_list(seeds_at[point])})"

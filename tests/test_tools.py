@@ -270,25 +270,27 @@ def test_scale_batches_of_points_and_seeds_merge_into_what_one_run_of_every_cell
 
 def test_c9_has_no_verdict_until_every_scale_point_holds_its_planned_seeds(runs):
     """C9 runs in batches over sittings: a verdict read off the first batches would be read before
-    its planned cells (seeds 0-4; 0-2 at W=128 at both step counts) are in, so until then the row is interim."""
+    its planned cells (seeds 0-4; 0-2 at W=128) are in, so until then the row is interim. Twice
+    the steps is the plateau check beside C9, not one of its points (2026-12-19)."""
     import scale
 
     both = json.loads(runs["both"].read_text())  # seeds 0, 1; seeds 2-5 relabel their records
     both = {**both, "runs": both["runs"] + [{**r, "seed": r["seed"] + k} for k in (2, 4) for r in both["runs"]]}
     seeds = list(claims.PLANNED_SEEDS["C9"])
-    plan = {p: seeds[:scale.TWICE_SEEDS] if o.get("steps_factor", 1) > 1 else seeds for p, o in scale.SCALE_POINTS}
+    plan = {p: seeds[:scale.TWICE_SEEDS] if p in claims.C9_THREE_SEED_POINTS else seeds for p, _ in scale.SCALE_POINTS}
     res = _scale_result(both, plan)
     full = claims.study_claims(res["studies"], plan={"C9": seeds})["C9"]
-    assert full["verdict"] in claims.paired.VERDICTS and full["ours"].count("(") == len(plan)  # a verdict per point
+    assert full["verdict"] in claims.paired.VERDICTS and full["ours"].count("(") == len(claims.C9_POINTS) == 5
+    assert "2x steps" not in full["ours"]  # a verdict per point of C9, none for the plateau check
     for short in ({**plan, "W=64": [0, 1, 2, 3]}, {p: v for p, v in plan.items() if p != "W=16"},
-                  {**plan, "W=128, 2x steps": [0, 1]}, {**plan, "W=128": [0, 1]}):
+                  {**plan, "W=128": [0, 1]}):
         row = claims.study_claims(_scale_result(both, short)["studies"], plan={"C9": seeds})["C9"]
         assert row["verdict"] == "interim" and row["evidence"] == "—"
-        assert row["ours"].startswith("interim: 5 of 6 points have their planned seeds "
-                                      "(0–4; 0–2 at W=128 and W=128, 2x steps)")
-    three = claims.study_claims(_scale_result(both, {**plan, "W=128": [0, 1, 2]})["studies"], plan={"C9": seeds})["C9"]
-    assert three["verdict"] in claims.paired.VERDICTS  # W=128 is planned on seeds 0-2 (cost, 2026-12-19)
-    extra = claims.study_claims(_scale_result(both, {**plan, "W=128, 2x steps": [0, 1, 2, 3]})["studies"], plan={"C9": seeds})["C9"]
+        assert row["ours"].startswith("interim: 4 of 5 points have their planned seeds (0–4; 0–2 at W=128)")
+    for without_twice in ({p: v for p, v in plan.items() if p != "W=128, 2x steps"}, {**plan, "W=128, 2x steps": [0]}):
+        row = claims.study_claims(_scale_result(both, without_twice)["studies"], plan={"C9": seeds})["C9"]
+        assert row["verdict"] == full["verdict"] and row["ours"] == full["ours"]  # the check does not hold C9 back
+    extra = claims.study_claims(_scale_result(both, {**plan, "W=128": [0, 1, 2, 3]})["studies"], plan={"C9": seeds})["C9"]
     assert extra["verdict"] in claims.paired.VERDICTS  # more seeds than planned still read
     two = {p: [0, 1] for p in plan}  # without a plan: complete on the seeds its run holds
     assert claims.study_claims(_scale_result(both, two)["studies"])["C9"]["verdict"] in claims.paired.VERDICTS

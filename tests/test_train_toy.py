@@ -256,9 +256,9 @@ def test_every_study_runs_in_quick_mode_and_writes_its_table(all_studies_run):
     decided = tt.claims.study_claims(res["studies"])  # C5-C9 read off the studies' own results
     assert set(decided) == {"C5", "C6", "C7", "C8", "C9"}
     assert all(row["verdict"] in tt.claims.paired.VERDICTS for cid, row in decided.items() if cid != "C9")
-    # two of C9's six points (quick): a difference per point, no verdict before every point is in
-    assert decided["C9"]["verdict"] == "interim" and decided["C9"]["ours"].count(" [") == 2
-    assert decided["C9"]["ours"].startswith("interim: 2 of 6 points have their planned seeds")
+    # one of C9's five points (quick; twice the steps is the plateau check beside them): no verdict yet
+    assert decided["C9"]["verdict"] == "interim" and decided["C9"]["ours"].count(" [") == 1
+    assert decided["C9"]["ours"].startswith("interim: 1 of 5 points have their planned seeds")
 
 
 def test_an_unknown_study_is_a_one_line_error_from_the_command_line_itself():
