@@ -60,9 +60,9 @@ C5_LEVEL = ("+MoH, 10 identical horizons (all 30)", "baseline H=30")
 DECISIVE_EVAL_SEED = 300_000
 PLANNED_SEEDS = {"C5": (2, 3, 4, 5, 6), "C6": (2, 3, 4, 5, 6), "C7": (2, 3, 4, 5, 6), "C8": (2, 3, 4, 5, 6),
                  "C9": (0, 1, 2, 3, 4), "mazes": (0, 1, 2, 3, 4)}
-# C9's points planned on the first scale.TWICE_SEEDS (three) of its seeds: twice the steps from the
-# start, W=128 since 2026-12-19 (for cost, before any W=128 result; docs/decisions.md, "C9 in batches")
-C9_THREE_SEED_POINTS = ("W=128", "W=128, 2x steps")
+# C9's points planned on the first scale.TWICE_SEEDS (three) of its seeds, as twice the steps is:
+# W=128, since 2026-12-19 (for cost, before any W=128 result; docs/decisions.md, "C9 in batches")
+C9_THREE_SEED_POINTS = ("W=128",)
 # The points C9 is read on: the issue's widths and its third of the compute. Twice the steps is the
 # plateau check beside them, exploratory (2026-12-19, before any W=128 result: one of its policies
 # trains longer than a sitting here; docs/decisions.md, "C9 in batches of scale points").

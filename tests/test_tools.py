@@ -277,7 +277,8 @@ def test_c9_has_no_verdict_until_every_scale_point_holds_its_planned_seeds(runs)
     both = json.loads(runs["both"].read_text())  # seeds 0, 1; seeds 2-5 relabel their records
     both = {**both, "runs": both["runs"] + [{**r, "seed": r["seed"] + k} for k in (2, 4) for r in both["runs"]]}
     seeds = list(claims.PLANNED_SEEDS["C9"])
-    plan = {p: seeds[:scale.TWICE_SEEDS] if p in claims.C9_THREE_SEED_POINTS else seeds for p, _ in scale.SCALE_POINTS}
+    plan = {p: seeds[:scale.TWICE_SEEDS] if p in claims.C9_THREE_SEED_POINTS or o.get("steps_factor", 1) > 1 else seeds
+            for p, o in scale.SCALE_POINTS}
     res = _scale_result(both, plan)
     full = claims.study_claims(res["studies"], plan={"C9": seeds})["C9"]
     assert full["verdict"] in claims.paired.VERDICTS and full["ours"].count("(") == len(claims.C9_POINTS) == 5
