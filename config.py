@@ -187,8 +187,8 @@ def parse_config(argv: list[str] | None = None, description: str = "") -> Config
         "preset": f"one of: {', '.join(PRESETS)}",
         "scale_points": "quoted labels, from: " + ", ".join(repr(p) for p, _ in studies.scale.SCALE_POINTS)})
     given = vars(parser.parse_args(argv))
-    if given.get("quick") and given.get("preset"):  # the preset's full-size settings would undo the smoke run's
-        raise ValueError(f"--preset: {given['preset']!r} sets full-size settings ({PRESETS.get(given['preset'])}) that "
+    if given.get("quick") and given.get("preset") in PRESETS:  # its full-size settings would undo the smoke run's
+        raise ValueError(f"--preset: {given['preset']!r} sets full-size settings ({PRESETS[given['preset']]}) that "
                          "would override --quick's; use one of --quick and --preset")
     values = {**(QUICK if given.get("quick") else {}), **PRESETS.get(given.get("preset", ""), {}), **given}
     ignored = [flag(name) for name in ("policies", "film_every") if name in given]

@@ -85,7 +85,8 @@ def comparison_table(comparisons: list[dict], tasks: list[str], seeds_column: bo
     for (a, b), cells in rows.items():
         shown = [f"{100 * c['diff']:+.1f} [{100 * c['ci95'][0]:+.1f}, {100 * c['ci95'][1]:+.1f}]" if c else ""
                  for c in (cells.get(t) for t in [*tasks, "average"])]
-        lines.append(_row([f"{a} − {b}", *shown, *[str(next(iter(cells.values()))["seeds"])] * len(extra)]))
+        seeds = [str(next(iter(cells.values()))["seeds"])] if seeds_column else []
+        lines.append(_row([f"{a} − {b}", *shown, *seeds]))
     return "\n".join(lines)
 
 

@@ -326,8 +326,8 @@ def markdown(result: dict) -> str:
     cfg, tasks, sections = result["config"], result["tasks"], []
     for name, rec in result["studies"].items():
         md = RENDER[name](rec, cfg, tasks)
-        if "comparisons" in rec:  # merged batches of scale points may pair different seeds row by row
-            n = sorted({c.get("seeds", len(cfg["seeds"])) for c in rec["comparisons"]})
+        if "comparisons" in rec:  # merged scale batches may pair different seeds row by row
+            n = sorted({c["seeds"] for c in rec["comparisons"]})
             over = f"the {n[0]} training seed(s)" if len(n) == 1 else "each row's training seeds (its last column)"
             md += (f"\nPaired differences of success (points, a − b, 95% interval over {over} and the episodes; "
                    f"see paired.py):\n\n{report.comparison_table(rec['comparisons'], tasks, len(n) > 1)}\n")

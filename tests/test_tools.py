@@ -283,6 +283,7 @@ def test_c9_has_no_verdict_until_every_scale_point_holds_its_planned_seeds(runs)
     full = claims.study_claims(res["studies"], plan={"C9": seeds})["C9"]
     assert full["verdict"] in claims.paired.VERDICTS and full["ours"].count("(") == len(claims.C9_POINTS) == 5
     assert "2x steps" not in full["ours"]  # a verdict per point of C9, none for the plateau check
+    assert claims.C9_POINTS == tuple(p for p, o in scale.SCALE_POINTS if o.get("steps_factor", 1) <= 1)  # no drift
     for short in ({**plan, "W=64": [0, 1, 2, 3]}, {p: v for p, v in plan.items() if p != "W=16"},
                   {**plan, "W=128": [0, 1]}):
         row = claims.study_claims(_scale_result(both, short)["studies"], plan={"C9": seeds})["C9"]
