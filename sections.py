@@ -244,6 +244,17 @@ def default_output() -> str:
     return "```\n" + "\n".join(picked) + "\n```\n\n" + first
 
 
+def scale_winners() -> str:
+    """Does the best single horizon move with scale? Per point, the best against the worst on
+    `reach` and `push-park`, from results/decisive/studies-scale/ merged (`claims.scale_winners`)."""
+    import claims
+
+    merged = _merged_batches("results/decisive/studies-scale", "studies")
+    if merged is None:
+        raise ValueError("results/decisive/studies-scale/: holds no batch yet")
+    return claims.scale_winners_markdown(merged["studies"]["scale"]["runs"])
+
+
 def committed(name: str):
     """A table a benchmark printed, committed as it printed it."""
     return lambda: (ROOT / "results" / name).read_text().strip()
@@ -262,6 +273,7 @@ SOURCES = {
     "decisive-gate": decisive_gate,
     "decisive-studies": decisive_studies,
     "decisive-costs": decisive_costs,
+    "decisive-scale-winners": scale_winners,
     "decisive-maze-claims": maze_claims,
     "decisive-mazes": maze_tables,
     "default-output": default_output,

@@ -302,6 +302,48 @@ def test_c9_has_no_verdict_until_every_scale_point_holds_its_planned_seeds(runs)
     assert twice["seeds"] == 3  # paired on the three seeds the twice-the-steps point trains
 
 
+def test_each_scale_points_winner_is_its_best_single_horizon_on_the_task_against_its_worst(runs):
+    """The issue's second question, "does the push-park winner move?", is read per point off the
+    best single horizon *on that task* against the worst on it; the average's best-against-worst
+    pair (the study table's row) names another pair wherever the task ranks them differently."""
+    both = json.loads(runs["both"].read_text())
+    scale_runs = _scale_result(both, {"W=16": [0, 1], "W=64": [0, 1]})["studies"]["scale"]["runs"]
+    for r in scale_runs:  # at W=64, H=10 solves push-park only and H=30 every task but push-park
+        solved = {"H=10 at W=64": lambda t: t == "push-park", "H=30 at W=64": lambda t: t != "push-park"}.get(r["name"])
+        if solved:
+            r["outcomes"] = {t: [float(solved(t))] * len(v) for t, v in r["outcomes"].items()}
+            r["success"] = {t: float(solved(t)) for t in r["outcomes"]}
+            r["avg_success"] = float(np.mean(list(r["success"].values())))
+    rows = claims.scale_winners(scale_runs)
+    assert claims.best_single_at(scale_runs, "W=64") == "H=30"  # best on the average ...
+    assert next(r for r in rows if (r["point"], r["task"]) == ("W=64", "push-park"))["a"] == "H=10 at W=64"  # ... not here
+    assert [(r["point"], r["task"]) for r in rows] == [(p, t) for p in ("W=16", "W=64") for t in ("reach", "push-park")]
+    for r in rows:
+        mean = {n: np.mean([x["success"][r["task"]] for x in scale_runs if x["name"] == n])
+                for n in {x["name"] for x in scale_runs if x["point"] == r["point"] and len(x["horizons"]) == 1}}
+        assert mean[r["a"]] == max(mean.values()) and mean[r["b"]] == min(mean.values()) and r["diff"] >= 0
+        assert r["a"].endswith(f" at {r['point']}") and r["seeds"] == 2
+        assert r["verdict"] == claims.paired.verdict(r["ci95"], +1, "superior")
+    assert "Does the winner on `push-park` move?" in claims.scale_winners_markdown(scale_runs)
+
+
+def test_the_push_park_winner_moves_only_when_two_points_decidedly_crown_different_horizons():
+    def row(point, best, verdict, task="push-park"):
+        return {"point": point, "task": task, "a": f"{best} at {point}", "verdict": verdict}
+
+    moved = [row("W=16", "H=10", "held"), row("W=64", "H=30", "held"), row("W=64", "H=10", "held", "reach")]
+    assert claims.winner_moves(moved).startswith("it moves: H=10 at `W=16`, H=30 at `W=64`")
+    assert claims.winner_moves(moved, "reach").startswith("it does not move: H=10")
+    same = [row("W=16", "H=10", "held"), row("W=64", "H=10", "held")]
+    assert claims.winner_moves(same) == "it does not move: H=10 is decidedly best at every point"
+    one = [row("W=16", "H=10", "held"), row("W=32, 1/3 steps", "H=30", "undecided")]
+    assert claims.winner_moves(one) == ("not shown to move: decidedly best only H=10 at `W=16`; "
+                                        "no decided winner at `W=32, 1/3 steps`")  # different, but not both decided
+    assert claims.winner_moves([row("W=16", "H=10", "level")]) == "not shown to move: no point has a decided winner"
+    with pytest.raises(ValueError, match="^rows: expected best-against-worst records on 'push-park'"):
+        claims.winner_moves(moved[2:])
+
+
 def test_the_claims_note_says_each_scale_point_has_its_own_seeds_while_their_seeds_differ(runs):
     """Batches land point by point: while W=16 holds seeds 0-1 and W=32 seed 0 only, "C9: 2 training
     seeds (0–1)" would say that every point's interval is over two seeds."""
