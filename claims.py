@@ -285,12 +285,14 @@ def scale_winners(runs: list[dict], tasks=("reach", "push-park")) -> list[dict]:
     decidedly best), "level" (inside +-delta) or "undecided". The prediction's reading of "does
     the winner move?" (docs/results.md, the scale study). One record per (point, task)."""
     every = list(runs[0]["outcomes"])
+    if not set(tasks) <= {*every, "average"}:
+        raise ValueError(f"tasks: expected some of {every} or 'average', got {list(tasks)}")
     out = []
     for point in dict.fromkeys(r["point"] for r in runs):
         singles = sorted({r["name"] for r in runs if r["point"] == point and len(r["horizons"]) == 1})
-        for task in tasks:
-            (c,) = [c for c in paired.best_against_worst(runs, singles, every) if c["task"] == task]
-            out.append({**c, "point": point, "verdict": paired.verdict(c["ci95"], +1, "superior")})
+        by_task = {c["task"]: c for c in paired.best_against_worst(runs, singles, every)}
+        out += [{**by_task[t], "point": point, "verdict": paired.verdict(by_task[t]["ci95"], +1, "superior")}
+                for t in tasks]
     return out
 
 

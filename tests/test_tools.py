@@ -325,6 +325,8 @@ def test_each_scale_points_winner_is_its_best_single_horizon_on_the_task_against
         assert r["a"].endswith(f" at {r['point']}") and r["seeds"] == 2
         assert r["verdict"] == claims.paired.verdict(r["ci95"], +1, "superior")
     assert "Does the winner on `push-park` move?" in claims.scale_winners_markdown(scale_runs)
+    with pytest.raises(ValueError, match="^tasks: expected some of \\['reach'"):
+        claims.scale_winners(scale_runs, tasks=("stack",))
 
 
 def test_the_push_park_winner_moves_only_when_two_points_decidedly_crown_different_horizons():
