@@ -246,13 +246,13 @@ def default_output() -> str:
 
 def scale_winners() -> str:
     """Does the best single horizon move with scale? Per point, the best against the worst on
-    `reach` and `push-park`, from results/decisive/studies-scale/ merged (`claims.scale_winners`)."""
-    import claims
+    `reach` and `push-park`, from results/decisive/studies-scale/ merged (`scale_reading.scale_winners`)."""
+    import scale_reading
 
     merged = _merged_batches("results/decisive/studies-scale", "studies")
     if merged is None:
         raise ValueError("results/decisive/studies-scale/: holds no batch yet")
-    return claims.scale_winners_markdown(merged["studies"]["scale"]["runs"])
+    return scale_reading.scale_winners_markdown(merged["studies"]["scale"]["runs"])
 
 
 def committed(name: str):

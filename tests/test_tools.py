@@ -19,6 +19,7 @@ import ledger
 import outputs
 import pages
 import provenance
+import scale_reading
 import sections
 import train_toy as tt
 import training
@@ -314,7 +315,7 @@ def test_each_scale_points_winner_is_its_best_single_horizon_on_the_task_against
             r["outcomes"] = {t: [float(solved(t))] * len(v) for t, v in r["outcomes"].items()}
             r["success"] = {t: float(solved(t)) for t in r["outcomes"]}
             r["avg_success"] = float(np.mean(list(r["success"].values())))
-    rows = claims.scale_winners(scale_runs)
+    rows = scale_reading.scale_winners(scale_runs)
     assert claims.best_single_at(scale_runs, "W=64") == "H=30"  # best on the average ...
     assert next(r for r in rows if (r["point"], r["task"]) == ("W=64", "push-park"))["a"] == "H=10 at W=64"  # ... not here
     assert [(r["point"], r["task"]) for r in rows] == [(p, t) for p in ("W=16", "W=64") for t in ("reach", "push-park")]
@@ -324,9 +325,9 @@ def test_each_scale_points_winner_is_its_best_single_horizon_on_the_task_against
         assert mean[r["a"]] == max(mean.values()) and mean[r["b"]] == min(mean.values()) and r["diff"] >= 0
         assert r["a"].endswith(f" at {r['point']}") and r["seeds"] == 2
         assert r["verdict"] == claims.paired.verdict(r["ci95"], +1, "superior")
-    assert "Does the winner on `push-park` move?" in claims.scale_winners_markdown(scale_runs)
+    assert "Does the winner on `push-park` move?" in scale_reading.scale_winners_markdown(scale_runs)
     with pytest.raises(ValueError, match="^tasks: expected some of \\['reach'"):
-        claims.scale_winners(scale_runs, tasks=("stack",))
+        scale_reading.scale_winners(scale_runs, tasks=("stack",))
 
 
 def test_the_push_park_winner_moves_only_when_two_points_decidedly_crown_different_horizons():
@@ -334,16 +335,16 @@ def test_the_push_park_winner_moves_only_when_two_points_decidedly_crown_differe
         return {"point": point, "task": task, "a": f"{best} at {point}", "verdict": verdict}
 
     moved = [row("W=16", "H=10", "held"), row("W=64", "H=30", "held"), row("W=64", "H=10", "held", "reach")]
-    assert claims.winner_moves(moved).startswith("it moves: H=10 at `W=16`, H=30 at `W=64`")
-    assert claims.winner_moves(moved, "reach").startswith("it does not move: H=10")
+    assert scale_reading.winner_moves(moved).startswith("it moves: H=10 at `W=16`, H=30 at `W=64`")
+    assert scale_reading.winner_moves(moved, "reach").startswith("it does not move: H=10")
     same = [row("W=16", "H=10", "held"), row("W=64", "H=10", "held")]
-    assert claims.winner_moves(same) == "it does not move: H=10 is decidedly best at every point"
+    assert scale_reading.winner_moves(same) == "it does not move: H=10 is decidedly best at every point"
     one = [row("W=16", "H=10", "held"), row("W=32, 1/3 steps", "H=30", "undecided")]
-    assert claims.winner_moves(one) == ("not shown to move: decidedly best only H=10 at `W=16`; "
+    assert scale_reading.winner_moves(one) == ("not shown to move: decidedly best only H=10 at `W=16`; "
                                         "no decided winner at `W=32, 1/3 steps`")  # different, but not both decided
-    assert claims.winner_moves([row("W=16", "H=10", "level")]) == "not shown to move: no point has a decided winner"
+    assert scale_reading.winner_moves([row("W=16", "H=10", "level")]) == "not shown to move: no point has a decided winner"
     with pytest.raises(ValueError, match="^rows: expected best-against-worst records on 'push-park'"):
-        claims.winner_moves(moved[2:])
+        scale_reading.winner_moves(moved[2:])
 
 
 def test_the_claims_note_says_each_scale_point_has_its_own_seeds_while_their_seeds_differ(runs):
