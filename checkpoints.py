@@ -1,5 +1,6 @@
 """Checkpoints for `train_toy.py`: written atomically, loaded with weights_only=True, and refused
-with a clear message when they are unreadable or were trained with another config.
+with a clear message when they are unreadable or were trained with another config; and a policy's
+training state part-way (`Partial`), so that a killed run goes on from where it was.
 
 Reading order: plumbing; nothing here is the method.
 """
@@ -7,6 +8,8 @@ Reading order: plumbing; nothing here is the method.
 from __future__ import annotations
 
 import json
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -62,3 +65,47 @@ def _with_new_fields(policy: dict) -> dict:
 def save_checkpoint(path: Path, key: dict, policy: MoHPolicy, stats: dict) -> None:
     ckpt = {"key": json.dumps(key, sort_keys=True), "state_dict": policy.state_dict(), "stats": stats}
     report.atomic_write(path, lambda tmp: torch.save(ckpt, tmp))
+
+
+@dataclass
+class Partial:
+    """A policy's training state part-way, at `path` beside its checkpoint: the step reached, the
+    weights, the optimizer's moments, the batch generator's and torch's global random state (the
+    gate noise). `training.train_policy` saves it every `every_s` seconds (at a step boundary) and
+    goes on from it when it matches `key`, so that a run killed mid-training continues and ends with
+    the weights an uninterrupted run has, bit for bit; the file goes once the checkpoint is written."""
+
+    path: Path
+    key: dict  # the checkpoint's key (training.train_key): a state of another config is refused
+    every_s: float = 600.0
+    _last: float = field(default_factory=time.perf_counter, repr=False)
+
+    def load(self) -> dict | None:
+        """The saved state (step, model, optimizer, generator, rng, elapsed_s), None if there is none."""
+        if not self.path.exists():
+            return None
+        try:
+            state = torch.load(self.path, map_location="cpu", weights_only=True)
+            stored = json.loads(state["key"])
+        except Exception as e:
+            raise CheckpointError(f"cannot read partial training state {self.path} ({type(e).__name__}); "
+                                  f"delete it to train from the start") from None
+        key = json.loads(json.dumps(self.key, sort_keys=True))  # as stored: tuples read back as lists
+        if stored != key:
+            diff = sorted(k for k in set(stored) | set(key) if stored.get(k) != key.get(k))
+            raise CheckpointError(f"partial training state {self.path} is of another config (differs in: "
+                                  f"{', '.join(diff)}); delete it to train from the start")
+        return state
+
+    def due(self) -> bool:
+        return time.perf_counter() - self._last >= self.every_s
+
+    def save(self, step: int, model, opt, gen: torch.Generator, elapsed_s: float) -> None:
+        state = {"key": json.dumps(self.key, sort_keys=True), "step": step, "model": model.state_dict(),
+                 "optimizer": opt.state_dict(), "generator": gen.get_state(), "rng": torch.get_rng_state(),
+                 "elapsed_s": elapsed_s}
+        report.atomic_write(self.path, lambda tmp: torch.save(state, tmp))
+        self._last = time.perf_counter()
+
+    def remove(self) -> None:
+        self.path.unlink(missing_ok=True)

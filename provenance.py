@@ -156,30 +156,63 @@ def _short(value) -> str:
     return text if len(text) <= 60 else text[:57] + "..."
 
 
+EQUIVALENT_CODE: dict[str, dict[str, str]] = {}
+"""Fingerprints certified to compute exactly what another does: fingerprint -> {"as": that other
+fingerprint, "control": a results file (from the repository's root) of a committed run rerun with
+this code, "reference": that committed run's file}. `certify` requires the control to hold the
+reference's numbers, episode by episode (a test checks every entry), and results of the two
+fingerprints then count as of the same code (`code_identity`). For a change that adds a capability
+without touching what a policy is trained or evaluated with, e.g. resuming a killed training
+(docs/decisions.md, "The twice-the-steps point resumes")."""
+
+
+def code_identity(fp: str) -> str:
+    """The fingerprint `fp` counts as when results are combined: its certified equivalent, or itself."""
+    return EQUIVALENT_CODE.get(fp, {}).get("as", fp)
+
+
+def certify(control: dict, reference: dict) -> None:
+    """ValueError unless `control` (a rerun with other code) holds what `reference` holds: the same
+    config but its folders, suite, tasks, and the same runs or studies record, every outcome and gate
+    weight bit for bit."""
+    for path in ("suite", "suite_key", "tasks", "runs", "studies", "config"):
+        a, b = control.get(path), reference.get(path)
+        if path == "config":
+            a, b = ({k: v for k, v in c.items() if k not in ("out", "ckpt_dir")} for c in (a, b))
+        if a != b:
+            raise ValueError(f"{path}: the control differs from its reference; the two codes do not compute the same")
+    if control["provenance"]["fingerprint"] == reference["provenance"]["fingerprint"]:
+        raise ValueError("provenance.fingerprint: the control ran the reference's own code; it certifies nothing")
+
+
 def require_comparable(results: list[tuple[str, dict]], groups: tuple[str, ...]) -> None:
-    """ValueError naming the first field of `groups` on which two of the (label, result) pairs differ."""
+    """ValueError naming the first field of `groups` on which two of the (label, result) pairs differ
+    (fingerprints as their `code_identity`)."""
     (label0, first), rest = results[0], results[1:]
     for label, other in rest:
         for group in groups:
             for path in GROUPS[group]:
                 a, b = field(first, path, label0), field(other, path, label)
+                if path == "provenance.fingerprint":
+                    a, b = code_identity(a), code_identity(b)
                 if a != b:
                     raise ValueError(f"{path}: {label0} has {_short(a)}, {label} has {_short(b)}; results that "
                                      f"differ in {group} cannot be combined")
 
 
-OWN_COMMIT = {"scale": "a67fdb8"}
-"""Studies whose decisive batches run from a commit of their own (docs/decisions.md, "C9 in batches of
-scale points"): read beside the default runs of another fingerprint when every batch ran from it."""
+OWN_COMMIT = {"scale": ("a67fdb8",)}
+"""Studies whose decisive batches run from commits of their own (docs/decisions.md, "C9 in batches of
+scale points"): read beside the default runs of another fingerprint when every batch ran from one of
+them (a later one only with a fingerprint certified as the first's, `EQUIVALENT_CODE`)."""
 
 
 def require_beside(default: tuple[str, dict], study: tuple[str, dict]) -> None:
     """require_comparable for a --study result read beside a default run's (the Claims table): all of
-    SAME_RUN, but the code for a study of OWN_COMMIT whose every batch ran from that commit, clean."""
+    SAME_RUN, but the code for a study of OWN_COMMIT whose every batch ran from one of its commits, clean."""
     names, res = list(study[1].get("studies", {})), study[1]
     commits = [m["commit"] for m in res.get("merged_from", [])] or [res["provenance"]["commit"]]
     own = len(names) == 1 and OWN_COMMIT.get(names[0]) is not None and all(
-        c.startswith(OWN_COMMIT[names[0]]) and not c.endswith("+dirty") for c in commits)
+        c.startswith(OWN_COMMIT[names[0]]) and not c.endswith("+dirty") for c in commits)  # str.startswith(tuple)
     require_comparable([default, study], tuple(g for g in SAME_RUN if not (own and g == "code")))
 
 

@@ -27,7 +27,7 @@ from torch import Tensor
 import distributed
 import experts
 import provenance
-from checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from checkpoints import CheckpointError, Partial, load_checkpoint, save_checkpoint
 from data import normalized_dataset
 from flow import sample_tau
 from moh import NonFiniteError
@@ -62,15 +62,19 @@ def lr_at(step: int, cfg) -> float:
 
 
 def train_policy(pcfg: PolicyConfig, obs: Tensor, chunks: Tensor, cfg, seed: int, name: str,
-                 world: distributed.World | None = None, log: Log | None = None) -> MoHPolicy:
+                 world: distributed.World | None = None, log: Log | None = None,
+                 partial: Partial | None = None) -> MoHPolicy:
     """AdamW on L = L_mix + L_ind + 1e-3 L_bal (Eq. 17) over random minibatches of normalized chunks.
 
     obs (M, obs_dim), chunks (M, >= H, D); `cfg` is a `train_toy.Config`. Every rank draws the
     same global batch (indices, flow noise and tau) from the seeded generator and trains on its
     own rows of it, so R ranks take exactly the steps one process takes on the whole batch (gate
-    noise aside: it is drawn per rank).
+    noise aside: it is drawn per rank). With `partial` (one process only), the state part-way is
+    saved now and then and a saved one is continued from: the same weights as one uninterrupted run.
     """
     world, log = world or distributed.World(), log or Log()
+    if partial is not None and world.size > 1:
+        raise ValueError("partial: a training state part-way is saved by one process only, not under torchrun")
     torch.manual_seed(seed)
     policy = MoHPolicy(pcfg)
     model = policy
@@ -81,9 +85,17 @@ def train_policy(pcfg: PolicyConfig, obs: Tensor, chunks: Tensor, cfg, seed: int
     opt = torch.optim.AdamW(policy.parameters(), lr=cfg.lr, betas=(0.9, 0.95), weight_decay=cfg.weight_decay)
     gen = torch.Generator().manual_seed(seed)
     H, rows = pcfg.horizons[-1], world.shard(cfg.batch_size)
-    t0, every = time.perf_counter(), max(1, cfg.train_steps // 5)
+    t0, every, start, spent = time.perf_counter(), max(1, cfg.train_steps // 5), 0, 0.0
+    state = partial.load() if partial is not None else None
+    if state is not None:  # go on where a killed run was: weights, moments and both random streams
+        policy.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        gen.set_state(state["generator"])
+        torch.set_rng_state(state["rng"])
+        start, spent = state["step"], state["elapsed_s"]
+        log("resume", run=name, seed=seed, step=f"{start}/{cfg.train_steps}", elapsed_s=spent)
     policy.train()
-    for step in range(cfg.train_steps):
+    for step in range(start, cfg.train_steps):
         for group in opt.param_groups:
             group["lr"] = lr_at(step, cfg)
         idx = torch.randint(len(obs), (cfg.batch_size,), generator=gen)
@@ -105,8 +117,10 @@ def train_policy(pcfg: PolicyConfig, obs: Tensor, chunks: Tensor, cfg, seed: int
         if (step + 1) % every == 0 or step + 1 == cfg.train_steps:
             el = time.perf_counter() - t0
             log("train", run=name, seed=seed, step=f"{step + 1}/{cfg.train_steps}",
-                **{k: v.item() for k, v in terms.items()}, elapsed_s=el,
-                eta_s=el / (step + 1) * (cfg.train_steps - step - 1))
+                **{k: v.item() for k, v in terms.items()}, elapsed_s=spent + el,
+                eta_s=el / (step + 1 - start) * (cfg.train_steps - step - 1))
+        if partial is not None and step + 1 < cfg.train_steps and partial.due():
+            partial.save(step + 1, policy, opt, gen, spent + time.perf_counter() - t0)
     return policy.eval()
 
 
@@ -207,7 +221,8 @@ class Trainer:
 
     def get(self, name: str, seed: int, objective: str | None = None) -> tuple[MoHPolicy, bool]:
         """Policy `name` trained with `seed` (and `objective`, None for --objective): loaded from
-        its checkpoint when one matches, else trained and saved. Returns (policy, was_cached)."""
+        its checkpoint when one matches, else trained (going on from the partial state a killed run
+        left, `checkpoints.Partial`) and saved. Returns (policy, was_cached)."""
         spec = self.spec(name)
         cfg = for_objective(self.cfg, objective, spec)
         pcfg = PolicyConfig(obs_dim=self.suite.obs_dim, act_dim=self.suite.act_dim, objective=cfg.objective,
@@ -221,9 +236,12 @@ class Trainer:
             if any(not torch.equal(loaded[1][k], data.stats[k]) for k in data.stats):
                 raise CheckpointError(f"checkpoint {path} was trained on other data statistics; delete it")
             return loaded[0], True
-        policy = train_policy(pcfg, data.obs, data.chunks, cfg, seed, name, self.world, self.log)
+        partial = Partial(path.with_suffix(".partial"), key) if self.world.size == 1 else None
+        policy = train_policy(pcfg, data.obs, data.chunks, cfg, seed, name, self.world, self.log, partial)
         if self.world.main:
             save_checkpoint(path, key, policy, data.stats)
+            if partial is not None:
+                partial.remove()
         self.world.barrier()
         return policy, False
 

@@ -27,6 +27,10 @@
 # and seeds merge like batches of seeds (ledger.merge_scale):
 #
 #   STUDY=scale POINTS="W=16|W=32|W=64|W=32, 1/3 steps" benchmarks/decisive.sh /tmp/scale "0" "1"
+#
+# A batch that is killed goes on when rerun: from the checkpoints of the policies it finished, and,
+# from a worktree of a commit with checkpoints.Partial (docs/decisions.md, "The twice-the-steps point
+# resumes"), from part-way through the ones it was training (`phase=resume` in its log).
 set -euo pipefail
 wt=$1; shift
 root=$(cd "$(dirname "$0")/.." && pwd)

@@ -376,13 +376,42 @@ def test_only_a_scale_result_from_its_own_commit_is_read_beside_default_runs_of_
     def moved(res, commit):  # as if run from another commit, with other code
         return {**res, "provenance": {**res["provenance"], "commit": commit, "fingerprint": "0" * 16}}
 
-    own = provenance.OWN_COMMIT["scale"]
+    own = provenance.OWN_COMMIT["scale"][0]
     scale_res = _scale_result(both, {"W=32": [0, 1]})
     provenance.require_beside(("runs", both), ("scale", moved(scale_res, own + "12345")))
     for study, commit in ((scale_res, "0452275abcde"), (scale_res, own + "12345+dirty"),
                           (_study_result(both, [0, 1]), own + "12345")):
         with pytest.raises(ValueError, match="^provenance.fingerprint: runs has"):
             provenance.require_beside(("runs", both), ("study", moved(study, commit)))
+
+
+def test_a_certified_fingerprint_combines_as_its_equivalent_and_an_uncertified_one_does_not(runs, monkeypatch):
+    both = json.loads(runs["both"].read_text())
+    fp = both["provenance"]["fingerprint"]
+
+    def of_code(res, code):
+        return {**res, "provenance": {**res["provenance"], "fingerprint": code}}
+
+    monkeypatch.setattr(provenance, "EQUIVALENT_CODE", {"f" * 16: {"as": fp}})
+    provenance.require_comparable([("a", both), ("b", of_code(both, "f" * 16))], provenance.SAME_RUN)
+    with pytest.raises(ValueError, match="^provenance.fingerprint: a has"):
+        provenance.require_comparable([("a", both), ("b", of_code(both, "e" * 16))], provenance.SAME_RUN)
+
+
+def test_certify_passes_an_identical_rerun_of_other_code_and_refuses_any_differing_outcome(runs):
+    both = json.loads(runs["both"].read_text())
+    rerun = {**both, "config": {**both["config"], "out": "elsewhere", "ckpt_dir": "elsewhere/ckpt"},
+             "provenance": {**both["provenance"], "fingerprint": "f" * 16}}
+    provenance.certify(rerun, both)
+    flipped = json.loads(json.dumps(rerun))
+    task = next(iter(flipped["runs"][0]["outcomes"]))
+    flipped["runs"][0]["outcomes"][task][0] ^= 1
+    with pytest.raises(ValueError, match="^runs: the control differs"):
+        provenance.certify(flipped, both)
+    with pytest.raises(ValueError, match="^config: the control differs"):
+        provenance.certify({**rerun, "config": {**rerun["config"], "train_steps": 1}}, both)
+    with pytest.raises(ValueError, match="^provenance.fingerprint: the control ran the reference's own code"):
+        provenance.certify({**rerun, "provenance": both["provenance"]}, both)
 
 
 def test_scale_points_choose_the_policies_a_scale_batch_trains_and_bad_labels_are_refused():
@@ -689,7 +718,7 @@ def test_scale_batches_from_their_own_commit_give_the_claims_row_the_figure_and_
     assert sections.scale_figure() == ""  # no batch: no figure, and none is stale
     (tmp_path / "results/decisive/studies-scale").mkdir(parents=True)
     (tmp_path / "results/decisive/s0-1.json").write_text(json.dumps(both))
-    moved = {"commit": provenance.OWN_COMMIT["scale"] + "12345", "fingerprint": "0" * 16}
+    moved = {"commit": provenance.OWN_COMMIT["scale"][0] + "12345", "fingerprint": "0" * 16}
     for name, cells in (("s0-1-W32.json", {"W=32": [0, 1]}), ("s0-W16.json", {"W=16": [0]}),
                         ("s1-W16.json", {"W=16": [1]})):
         res = _scale_result(both, cells)

@@ -18,7 +18,9 @@ import experts
 import toy_env
 import train_toy as tt
 import training
-from checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from hypothesis import given, settings, strategies as st
+
+from checkpoints import CheckpointError, Partial, load_checkpoint, save_checkpoint
 from conftest import QUICK_RUN
 from data import build_dataset, data_stats
 from policy import PolicyConfig
@@ -105,6 +107,72 @@ def test_training_the_same_config_twice_gives_identical_weights():
     c = training.train_policy(pcfg, obs, chunks, cfg, seed=4, name="c").state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert not all(torch.equal(a[k], c[k]) for k in a)
+
+
+class KilledAfter(Partial):
+    """A partial state saved after every step, and the process 'killed' right after step `at`'s."""
+
+    def __init__(self, path, key, at):
+        super().__init__(path, key, every_s=0.0)
+        self.at = at
+
+    def save(self, step, *args):
+        super().save(step, *args)
+        if step == self.at:
+            raise KeyboardInterrupt
+
+
+@settings(max_examples=6)
+@given(at=st.integers(1, 9))
+def test_a_run_killed_mid_training_goes_on_to_the_weights_of_an_uninterrupted_one(at):
+    import tempfile
+
+    cfg, pcfg, obs, chunks, _ = tiny_setup()
+    cfg.train_steps = 10  # kills in the warm-up (QUICK's 2 steps) and in the cosine decay
+    key = training.train_key(pcfg, cfg, 0)
+    whole = training.train_policy(pcfg, obs, chunks, cfg, seed=0, name="whole").state_dict()
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "x.partial"
+        with pytest.raises(KeyboardInterrupt):
+            training.train_policy(pcfg, obs, chunks, cfg, seed=0, name="killed", partial=KilledAfter(path, key, at))
+        assert torch.load(path, weights_only=True)["step"] == at
+        resumed = training.train_policy(pcfg, obs, chunks, cfg, seed=0, name="resumed",
+                                        partial=Partial(path, key, every_s=1e9)).state_dict()
+    assert all(torch.equal(whole[k], resumed[k]) for k in whole)
+
+
+def test_a_partial_state_of_another_config_or_unreadable_is_refused(tmp_path):
+    cfg, pcfg, obs, chunks, _ = tiny_setup()
+    path = tmp_path / "x.partial"
+    with pytest.raises(KeyboardInterrupt):
+        training.train_policy(pcfg, obs, chunks, cfg, seed=0, name="x",
+                              partial=KilledAfter(path, training.train_key(pcfg, cfg, 0), 2))
+    with pytest.raises(CheckpointError, match="another config.*seed"):
+        training.train_policy(pcfg, obs, chunks, cfg, seed=1, name="x", partial=Partial(path, training.train_key(pcfg, cfg, 1)))
+    path.write_bytes(b"half a file")
+    with pytest.raises(CheckpointError, match="cannot read partial"):
+        Partial(path, training.train_key(pcfg, cfg, 0)).load()
+    with pytest.raises(ValueError, match="^partial: .* one process only"):
+        training.train_policy(pcfg, obs, chunks, cfg, seed=0, name="x", world=training.distributed.World(0, 2),
+                              partial=Partial(path, training.train_key(pcfg, cfg, 0)))
+
+
+def test_the_trainer_goes_on_from_a_killed_policy_and_removes_its_partial_state(tmp_path, monkeypatch, capsys):
+    def trainer(folder):
+        cfg = tt.Config(out="unused", ckpt_dir=str(folder), **{**tt.QUICK, "demos_per_task": 2, "train_steps": 8})
+        return training.Trainer(cfg, tt.SPECS)
+
+    whole = trainer(tmp_path / "whole").get("H=10", 0)[0].state_dict()
+    with monkeypatch.context() as m:
+        m.setattr(training, "Partial", lambda path, key: KilledAfter(path, key, 5))
+        with pytest.raises(KeyboardInterrupt):
+            trainer(tmp_path / "killed").get("H=10", 0)
+    assert [p.name for p in (tmp_path / "killed").iterdir()] == ["flow-H10-seed0.partial"]
+    capsys.readouterr()
+    policy, cached = trainer(tmp_path / "killed").get("H=10", 0)
+    assert "phase=resume run=H=10 seed=0 step=5/8" in capsys.readouterr().out and not cached
+    assert [p.name for p in (tmp_path / "killed").iterdir()] == ["flow-H10-seed0.pt"]
+    assert all(torch.equal(v, whole[k]) for k, v in policy.state_dict().items())
 
 
 def test_a_mismatched_checkpoint_is_refused_naming_what_differs(tmp_path):
