@@ -323,7 +323,7 @@ def maze_claims_markdown(result: dict | None, missing: list[str] = ()) -> str:
     `missing` (what is not in yet: a maze folder, and what it holds) gives the table as one row saying so."""
     lines = _header()
     if result is None:
-        lines.append("| C1–C4 | the toy's C1a–C4b, C1a on Medium and C1b on Large | as the toy's | not run yet | — | — |")
+        lines.append("| C1–C4 | the toy's C1a–C4b, C1a on Medium and C1b on Large | as the toy's | not read yet | — | — |")
         return ("\n".join(lines) + "\n\nPointMaze Medium and Large, read once both hold their planned training seeds; "
                 "not yet: " + ", ".join(missing) + ".\n")
     if sorted(result["tasks"]) != sorted(MAZE_TASKS.values()):

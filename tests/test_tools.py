@@ -680,7 +680,7 @@ def test_maze_claims_read_c1a_on_the_shorter_maze_c1b_on_the_longer_and_the_rest
     with pytest.raises(ValueError, match="^result: expected the mazes"):
         claims.maze_claims_markdown({"runs": medium["runs"], "tasks": ["Medium"], "config": res["config"]})
     waiting = claims.maze_claims_markdown(None, ["results/decisive/mazes/Large/"])
-    assert waiting.count("not run yet") == 1 and "results/decisive/mazes/Large/" in waiting
+    assert waiting.count("not read yet") == 1 and "results/decisive/mazes/Large/" in waiting
 
 
 def test_maze_pages_wait_for_both_mazes_then_paste_their_claims_tables_and_costs(runs, tmp_path, monkeypatch):
@@ -688,7 +688,7 @@ def test_maze_pages_wait_for_both_mazes_then_paste_their_claims_tables_and_costs
     Medium and Large are both in, and each maze batch has a row in the costs table."""
     res = json.loads(runs["both"].read_text())
     monkeypatch.setattr(sections, "ROOT", tmp_path)
-    assert "none yet" in sections.maze_tables() and "not run yet" in sections.maze_claims()
+    assert "none yet" in sections.maze_tables() and "not read yet" in sections.maze_claims()
     for maze, task in (("Medium", "reach"), ("Large", "push-park")):
         (tmp_path / sections.MAZES / maze).mkdir(parents=True)
         (tmp_path / sections.MAZES / maze / "s0-1.json").write_text(json.dumps(_as_maze(res, maze, task)))
@@ -696,7 +696,7 @@ def test_maze_pages_wait_for_both_mazes_then_paste_their_claims_tables_and_costs
             assert "not yet: results/decisive/mazes/Large/ (no batch)" in sections.maze_claims()
             assert "| policy | Medium | average |" in sections.maze_tables()  # one maze: its own run's tables
     table = sections.maze_claims()
-    assert "not run yet" not in table and "H=10 − H=30 on Medium:" in table and "H=30 − H=10 on Large:" in table
+    assert "not read yet" not in table and "H=10 − H=30 on Medium:" in table and "H=30 − H=10 on Large:" in table
     for maze, task in (("Medium", "reach"), ("Large", "push-park")):  # on the decisive episodes: wait for 0-4
         decisive = _as_maze(res, maze, task)
         decisive["config"]["eval_seed"] = claims.DECISIVE_EVAL_SEED
