@@ -156,11 +156,18 @@ def _short(value) -> str:
     return text if len(text) <= 60 else text[:57] + "..."
 
 
-EQUIVALENT_CODE: dict[str, dict[str, str]] = {}
+EQUIVALENT_CODE: dict[str, dict[str, str]] = {
+    # 66e1561 adds resuming a killed training to a67fdb8's code: the W=16 seed-0 cell, killed once
+    # mid-MoH and resumed, against the same cell from a67fdb8, both on one host (2026-12-20)
+    "c5a86a39412965cd": {"as": "e1e154dd5d86aa51",
+                         "control": "results/decisive/certified/scale-s0-W16-66e1561.json",
+                         "reference": "results/decisive/certified/scale-s0-W16-a67fdb8.json"},
+}
 """Fingerprints certified to compute exactly what another does: fingerprint -> {"as": that other
-fingerprint, "control": a results file (from the repository's root) of a committed run rerun with
-this code, "reference": that committed run's file}. `certify` requires the control to hold the
-reference's numbers, episode by episode (a test checks every entry), and results of the two
+fingerprint, "control": a results file (from the repository's root) of a run with this code,
+"reference": the same run with that code, on the same host (float kernels differ between CPUs, so
+the same code and seed on another host gives other last digits)}. `certify` requires the control to
+hold the reference's numbers, episode by episode (a test checks every entry), and results of the two
 fingerprints then count as of the same code (`code_identity`). For a change that adds a capability
 without touching what a policy is trained or evaluated with, e.g. resuming a killed training
 (docs/decisions.md, "The twice-the-steps point resumes")."""
@@ -172,9 +179,9 @@ def code_identity(fp: str) -> str:
 
 
 def certify(control: dict, reference: dict) -> None:
-    """ValueError unless `control` (a rerun with other code) holds what `reference` holds: the same
-    config but its folders, suite, tasks, and the same runs or studies record, every outcome and gate
-    weight bit for bit."""
+    """ValueError unless `control` (a run of other code, on the reference's host) holds what
+    `reference` holds: the same config but its folders, suite, tasks, and the same runs or studies
+    record, every outcome and gate weight bit for bit."""
     for path in ("suite", "suite_key", "tasks", "runs", "studies", "config"):
         a, b = control.get(path), reference.get(path)
         if path == "config":
@@ -200,7 +207,7 @@ def require_comparable(results: list[tuple[str, dict]], groups: tuple[str, ...])
                                      f"differ in {group} cannot be combined")
 
 
-OWN_COMMIT = {"scale": ("a67fdb8",)}
+OWN_COMMIT = {"scale": ("a67fdb8", "66e1561")}
 """Studies whose decisive batches run from commits of their own (docs/decisions.md, "C9 in batches of
 scale points"): read beside the default runs of another fingerprint when every batch ran from one of
 them (a later one only with a fingerprint certified as the first's, `EQUIVALENT_CODE`)."""

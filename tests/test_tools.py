@@ -414,6 +414,15 @@ def test_certify_passes_an_identical_rerun_of_other_code_and_refuses_any_differi
         provenance.certify({**rerun, "provenance": both["provenance"]}, both)
 
 
+@pytest.mark.parametrize("fp", sorted(provenance.EQUIVALENT_CODE))
+def test_a_certified_fingerprint_has_a_committed_control_that_holds_its_reference_exactly(fp):
+    entry = provenance.EQUIVALENT_CODE[fp]
+    control, reference = (provenance.load(ROOT / entry[k]) for k in ("control", "reference"))
+    assert control["provenance"]["fingerprint"] == fp and reference["provenance"]["fingerprint"] == entry["as"]
+    provenance.certify(control, reference)
+    assert not control["provenance"]["commit"].endswith("+dirty")  # it ran from a commit, as it says
+
+
 def test_scale_points_choose_the_policies_a_scale_batch_trains_and_bad_labels_are_refused():
     from config import Config
 
