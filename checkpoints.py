@@ -40,9 +40,8 @@ def load_checkpoint(path: Path, key: dict) -> tuple[MoHPolicy, dict] | None:
     except Exception as e:  # a truncated or foreign file
         raise CheckpointError(f"cannot read checkpoint {path} ({type(e).__name__}); delete it to retrain") from None
     if stored != key:
-        diff = sorted(k for k in set(stored) | set(key) if stored.get(k) != key.get(k))
         raise CheckpointError(f"checkpoint {path} was trained with another config (differs in: "
-                              f"{', '.join(diff)}); use another --out/--ckpt-dir or delete it")
+                              f"{_differing(stored, key)}); use another --out/--ckpt-dir or delete it")
     policy = MoHPolicy(PolicyConfig(**{**key["policy"], "horizons": tuple(key["policy"]["horizons"])}))
     try:  # the key matches, but the tensors may not (an older format, extra or missing entries)
         policy.load_state_dict(ckpt["state_dict"])
@@ -53,6 +52,11 @@ def load_checkpoint(path: Path, key: dict) -> tuple[MoHPolicy, dict] | None:
         raise CheckpointError(f"cannot read checkpoint {path} ({type(e).__name__}: its tensors do not fit the "
                               f"policy); delete it to retrain") from None
     return policy.eval(), stats
+
+
+def _differing(stored: dict, key: dict) -> str:
+    """The fields of a stored key that differ from the wanted one, sorted and comma-separated."""
+    return ", ".join(sorted(k for k in set(stored) | set(key) if stored.get(k) != key.get(k)))
 
 
 def _with_new_fields(policy: dict) -> dict:
@@ -92,9 +96,8 @@ class Partial:
                                   f"delete it to train from the start") from None
         key = json.loads(json.dumps(self.key, sort_keys=True))  # as stored: tuples read back as lists
         if stored != key:
-            diff = sorted(k for k in set(stored) | set(key) if stored.get(k) != key.get(k))
             raise CheckpointError(f"partial training state {self.path} is of another config (differs in: "
-                                  f"{', '.join(diff)}); delete it to train from the start")
+                                  f"{_differing(stored, key)}); delete it to train from the start")
         return state
 
     def due(self) -> bool:
