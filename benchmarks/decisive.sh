@@ -30,7 +30,8 @@
 #
 # A batch that is killed goes on when rerun: from the checkpoints of the policies it finished, and,
 # from a worktree of a commit with checkpoints.Partial (docs/decisions.md, "The twice-the-steps point
-# resumes"), from part-way through the ones it was training (`phase=resume` in its log).
+# resumes"), from part-way through the ones it was training (`phase=resume` in its log; the
+# earlier segments' logs stay beside it as NAME.log.1, NAME.log.2, ...).
 set -euo pipefail
 wt=$1; shift
 root=$(cd "$(dirname "$0")/.." && pwd)
@@ -47,7 +48,10 @@ for batch in "$@"; do
   elif [ -n "${MAZE:-}" ]; then name=decisive-maze-$MAZE-s${batch// /-}; ckpt=$root/runs/decisive-maze-checkpoints-$MAZE
     script=(benchmarks/pointmaze.py --env "PointMaze_$MAZE-v3")
   else name=decisive-s${batch// /-}; fi
+  log=$root/runs/$name.log; n=1  # a rerun keeps the earlier logs (NAME.log.1, .2, ...): a resumed
+  while [ -e "$log.$n" ]; do n=$((n + 1)); done  # batch's segments each say what they did and cost
+  if [ -e "$log" ]; then mv "$log" "$log.$n"; fi
   (cd "$wt" && "$root/.venv/bin/python" "${script[@]}" --preset plateau "${study[@]}" --seeds $batch \
      --eval-seed 300000 --episodes-per-task 200 --ckpt-dir "$ckpt" \
-     --out "$root/runs/$name") > "$root/runs/$name.log" 2>&1
+     --out "$root/runs/$name") > "$log" 2>&1
 done
