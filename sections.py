@@ -153,7 +153,9 @@ def maze_claims() -> str:
 
 
 def maze_tables() -> str:
-    """The mazes' tables: joined over the mazes once two are in, one maze's own before that."""
+    """The mazes' tables: joined over the mazes once they hold the same training seeds, each maze's
+    own before that (one maze in, or a maze whose batches are still landing)."""
+    import claims
     import ledger
     import report
 
@@ -162,6 +164,11 @@ def maze_tables() -> str:
         return "| maze | batches |\n| --- | --- |\n" + "".join(f"| {m} | none yet |\n" for m in ("Medium", "Large"))
     if len(mazes) == 1:
         return report.default_run_markdown(next(iter(mazes.values())))
+    seeds = {m: res["config"]["seeds"] for m, res in mazes.items()}
+    if len({tuple(s) for s in seeds.values()}) > 1:  # a paired table over mazes needs one set of seeds
+        held = ", ".join(f"{m} {claims.seed_list(s)}" for m, s in seeds.items())
+        return (f"Each maze's own tables until they hold the same training seeds (now {held}):\n\n"
+                + "\n\n".join(report.default_run_markdown(res).strip() for res in mazes.values()) + "\n")
     return ledger.tasks_markdown(list(mazes.items()))
 
 

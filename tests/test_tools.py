@@ -700,6 +700,14 @@ def test_maze_pages_wait_for_both_mazes_then_paste_their_claims_tables_and_costs
     assert "none yet" in sections.maze_tables() and "not read yet" in sections.maze_claims()
     for maze, task in (("Medium", "reach"), ("Large", "push-park")):
         (tmp_path / sections.MAZES / maze).mkdir(parents=True)
+        if maze == "Large":  # while Large's batches land, each maze keeps its own tables (joined ones would refuse)
+            first = json.loads(json.dumps(_as_maze(res, maze, task)))  # its own config, not res's
+            first["config"]["seeds"], first["runs"] = [0], [r for r in first["runs"] if r["seed"] == 0]
+            (tmp_path / sections.MAZES / maze / "s0.json").write_text(json.dumps(first))
+            tables = sections.maze_tables()
+            assert "(now Medium 0, 1, Large 0)" in tables and "| Medium | Large |" not in tables
+            assert "| policy | Medium | average |" in tables and "| policy | Large | average |" in tables
+            (tmp_path / sections.MAZES / maze / "s0.json").unlink()
         (tmp_path / sections.MAZES / maze / "s0-1.json").write_text(json.dumps(_as_maze(res, maze, task)))
         if maze == "Medium":
             assert "not yet: results/decisive/mazes/Large/ (no batch)" in sections.maze_claims()
