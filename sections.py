@@ -168,7 +168,8 @@ def maze_tables() -> str:
     if len({tuple(s) for s in seeds.values()}) > 1:  # a paired table over mazes needs one set of seeds
         held = ", ".join(f"{m} {claims.seed_list(s)}" for m, s in seeds.items())
         return (f"Each maze's own tables until they hold the same training seeds (now {held}):\n\n"
-                + "\n\n".join(report.default_run_markdown(res).strip() for res in mazes.values()) + "\n")
+                + "\n\n".join(f"**PointMaze {m}**\n\n" + report.default_run_markdown(res).strip()
+                              for m, res in mazes.items()) + "\n")
     return ledger.tasks_markdown(list(mazes.items()))
 
 

@@ -707,6 +707,8 @@ def test_maze_pages_wait_for_both_mazes_then_paste_their_claims_tables_and_costs
             tables = sections.maze_tables()
             assert "(now Medium 0, 1, Large 0)" in tables and "| Medium | Large |" not in tables
             assert "| policy | Medium | average |" in tables and "| policy | Large | average |" in tables
+            assert tables.index("**PointMaze Medium**") < tables.index("| policy | Medium |") \
+                   < tables.index("**PointMaze Large**") < tables.index("| policy | Large |")
             (tmp_path / sections.MAZES / maze / "s0.json").unlink()
         (tmp_path / sections.MAZES / maze / "s0-1.json").write_text(json.dumps(_as_maze(res, maze, task)))
         if maze == "Medium":
