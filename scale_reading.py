@@ -10,19 +10,21 @@ Reads results only; nothing here trains or evaluates, so it is not part of the c
 from __future__ import annotations
 
 import paired
-from claims import _pts
+from claims import C9_POINTS, _pts
 
 
 def scale_winners(runs: list[dict], tasks=("reach", "push-park")) -> list[dict]:
     """Per scale point and task, the best single horizon on that task against the worst on it
     (paired, on the point's seeds), read with the Claims table's rules: "held" (the best is
     decidedly best), "level" (inside +-delta) or "undecided". The prediction's reading of "does
-    the winner move?" (docs/results.md, the scale study). One record per (point, task)."""
+    the winner move?" (docs/results.md, the scale study). One record per (point, task), at the
+    points of C9 only: twice the steps is the plateau check, read in its twice - W=128 rows alone
+    (docs/decisions.md, "The twice-the-steps point resumes")."""
     every = list(runs[0]["outcomes"])
     if not set(tasks) <= {*every, "average"}:
         raise ValueError(f"tasks: expected some of {every} or 'average', got {list(tasks)}")
     out = []
-    for point in dict.fromkeys(r["point"] for r in runs):
+    for point in (p for p in dict.fromkeys(r["point"] for r in runs) if p in C9_POINTS):
         singles = sorted({r["name"] for r in runs if r["point"] == point and len(r["horizons"]) == 1})
         by_task = {c["task"]: c for c in paired.best_against_worst(runs, singles, every)}
         out += [{**by_task[t], "point": point, "verdict": paired.verdict(by_task[t]["ci95"], +1, "superior")}

@@ -326,6 +326,9 @@ def test_each_scale_points_winner_is_its_best_single_horizon_on_the_task_against
         assert r["a"].endswith(f" at {r['point']}") and r["seeds"] == 2
         assert r["verdict"] == claims.paired.verdict(r["ci95"], +1, "superior")
     assert "Does the winner on `push-park` move?" in scale_reading.scale_winners_markdown(scale_runs)
+    twice = [{**r, "name": r["name"].replace("W=64", "W=128, 2x steps"), "point": "W=128, 2x steps"}
+             for r in scale_runs if r["point"] == "W=64"]  # the plateau check is not a point of the question
+    assert scale_reading.scale_winners(scale_runs + twice) == rows
     with pytest.raises(ValueError, match="^tasks: expected some of \\['reach'"):
         scale_reading.scale_winners(scale_runs, tasks=("stack",))
 
