@@ -189,14 +189,18 @@ def decisive_costs() -> str:
             res = provenance.load(f, kind)
             cfg, phases = res["config"], res.get("phase_seconds") or {}
             head = f"| `{f.relative_to(ROOT)}` | "
-            tail = f" | {', '.join(str(s) for s in cfg['seeds'])} | {seconds(res['wall_seconds'])} | "
+            wall, sittings = seconds(res["wall_seconds"]), _sittings(f)
+            if sittings > 1:  # resumed: the file's wall time is its last sitting's only
+                wall += f" in the last of its {sittings} sittings (all of them: `{f.with_suffix('.log').name}`)"
+            tail = f" | {', '.join(str(s) for s in cfg['seeds'])} | {wall} | "
             if kind == "studies":  # a study file keeps its wall time only, not its phases
                 own, default = study_trains(cfg)
                 points = f" (points {', '.join(cfg['scale_points'])})" if cfg.get("scale_points") else ""
                 besides = (f"{default} default ones from checkpoints where on disk, else trained inside it too"
                            if default else "")  # the study file does not say which: its wall time holds both
+                inside = "across those sittings" if sittings > 1 else "inside the wall time"
                 rows.append(head + "studies " + ", ".join(f"`{s}`" for s in cfg["study"]) + points + tail
-                            + (f"its own {own} policies a seed, inside the wall time{'; ' + besides if besides else ''} | — |"
+                            + (f"its own {own} policies a seed, {inside}{'; ' + besides if besides else ''} | — |"
                                if own else f"none of its own; {besides} | — |"))
                 continue
             moh = [phases[k] for k in sorted(phases) if k.startswith("train MoH{3..30} seed")]
@@ -208,6 +212,13 @@ def decisive_costs() -> str:
     if len(rows) == 2:
         raise ValueError("results/decisive/: holds no batch yet")
     return "\n".join(rows)
+
+
+def _sittings(batch: Path) -> int:
+    """How many sittings a batch file's run took: the runs its log beside it (sS.log, every
+    segment's printed output in order, committed with a batch that resumed) started, 1 without one."""
+    log = batch.with_suffix(".log")
+    return sum(line.startswith("config ") for line in log.read_text().splitlines()) if log.exists() else 1
 
 
 def study_trains(cfg: dict) -> tuple[int, int]:
