@@ -189,16 +189,16 @@ def decisive_costs() -> str:
             res = provenance.load(f, kind)
             cfg, phases = res["config"], res.get("phase_seconds") or {}
             head = f"| `{f.relative_to(ROOT)}` | "
-            wall, sittings = seconds(res["wall_seconds"]), _sittings(f)
-            if sittings > 1:  # resumed: the file's wall time is its last sitting's only
-                wall += f" in the last of its {sittings} sittings (all of them: `{f.with_suffix('.log').name}`)"
+            wall, n_runs = seconds(res["wall_seconds"]), _runs_of(f)
+            if n_runs > 1:  # resumed: the file's wall time is its last run's only
+                wall += f" in the last of the {n_runs} runs it resumed across (their output: `{f.with_suffix('.log').name}`)"
             tail = f" | {', '.join(str(s) for s in cfg['seeds'])} | {wall} | "
             if kind == "studies":  # a study file keeps its wall time only, not its phases
                 own, default = study_trains(cfg)
                 points = f" (points {', '.join(cfg['scale_points'])})" if cfg.get("scale_points") else ""
                 besides = (f"{default} default ones from checkpoints where on disk, else trained inside it too"
                            if default else "")  # the study file does not say which: its wall time holds both
-                inside = "across those sittings" if sittings > 1 else "inside the wall time"
+                inside = "across those runs" if n_runs > 1 else "inside the wall time"
                 rows.append(head + "studies " + ", ".join(f"`{s}`" for s in cfg["study"]) + points + tail
                             + (f"its own {own} policies a seed, {inside}{'; ' + besides if besides else ''} | — |"
                                if own else f"none of its own; {besides} | — |"))
@@ -214,9 +214,10 @@ def decisive_costs() -> str:
     return "\n".join(rows)
 
 
-def _sittings(batch: Path) -> int:
-    """How many sittings a batch file's run took: the runs its log beside it (sS.log, every
-    segment's printed output in order, committed with a batch that resumed) started, 1 without one."""
+def _runs_of(batch: Path) -> int:
+    """How many runs a batch file took, resumed one after another (across sittings): the runs its
+    log beside it (sS.log, each run's printed output in order, committed with a batch that
+    resumed) started, 1 without one."""
     log = batch.with_suffix(".log")
     return sum(line.startswith("config ") for line in log.read_text().splitlines()) if log.exists() else 1
 

@@ -752,10 +752,11 @@ def test_scale_batches_from_their_own_commit_give_the_claims_row_the_figure_and_
     assert data.splitlines()[0].startswith("W=16 | H=10 | reach |") and "(2)" in data
     costs = sections.decisive_costs()
     assert costs.count("studies `scale` (points W=16)") == 2 and "(points W=32) | 0, 1 |" in costs
-    assert "sittings" not in costs  # a batch without a log beside it ran in one
+    assert "resumed" not in costs  # a batch without a log beside it ran in one go
     (tmp_path / "results/decisive/studies-scale/s1-W16.log").write_text("config {}\nphase=resume\nconfig {}\n")
     row = [line for line in sections.decisive_costs().splitlines() if "s1-W16.json`" in line]
-    assert "in the last of its 2 sittings (all of them: `s1-W16.log`) | its own 4 policies a seed, across those" in row[0]
+    assert "in the last of the 2 runs it resumed across (their output: `s1-W16.log`) | its own 4 policies a seed, " \
+           "across those runs" in row[0]
     default = both["config"]["policies"]
     assert sections.study_trains({"study": ["scale"], "scale_points": ["W=16"], "policies": default}) == (4, 0)
     assert sections.study_trains({"study": ["scale"], "scale_points": ["W=32"], "policies": default}) == (0, 4)
