@@ -31,7 +31,11 @@
 # A batch that is killed goes on when rerun: from the checkpoints of the policies it finished, and,
 # from a worktree of a commit with checkpoints.Partial (docs/decisions.md, "The twice-the-steps point
 # resumes"), from part-way through the ones it was training (`phase=resume` in its log; the
-# earlier segments' logs stay beside it as NAME.log.1, NAME.log.2, ...).
+# earlier segments' logs stay beside it as NAME.log.1, NAME.log.2, ...). Land such a batch with every
+# segment's log, in order, beside its results file, so that its cost row says it resumed
+# (`sections._runs_of`; the file's wall time is its last segment's):
+#
+#   cat $(ls runs/NAME.log.* | sort -t. -k3 -n) runs/NAME.log > results/decisive/studies-scale/sS-SLUG.log
 set -euo pipefail
 wt=$1; shift
 root=$(cd "$(dirname "$0")/.." && pwd)
