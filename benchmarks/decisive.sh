@@ -31,11 +31,7 @@
 # A batch that is killed goes on when rerun: from the checkpoints of the policies it finished, and,
 # from a worktree of a commit with checkpoints.Partial (docs/decisions.md, "The twice-the-steps point
 # resumes"), from part-way through the ones it was training (`phase=resume` in its log; the
-# earlier segments' logs stay beside it as NAME.log.1, NAME.log.2, ...). Land such a batch with every
-# segment's log, in order, beside its results file, so that its cost row says it resumed
-# (`sections._runs_of`; the file's wall time is its last segment's):
-#
-#   cat $(ls runs/NAME.log.* | sort -t. -k3 -n) runs/NAME.log > results/decisive/studies-scale/sS-SLUG.log
+# earlier segments' logs stay beside it as NAME.log.1, NAME.log.2, ...).
 set -euo pipefail
 wt=$1; shift
 root=$(cd "$(dirname "$0")/.." && pwd)
@@ -59,3 +55,10 @@ for batch in "$@"; do
      --eval-seed 300000 --episodes-per-task 200 --ckpt-dir "$ckpt" \
      --out "$root/runs/$name") > "$log" 2>&1
 done
+# Landing a batch that resumed: every segment's log, in order, goes beside its results file, so that
+# its cost row says it resumed (`sections._runs_of`; the file's own wall time is its last segment's):
+#
+#   cat $(ls runs/NAME.log.* | sort -t. -k3 -n) runs/NAME.log > results/decisive/studies-scale/sS-SLUG.log
+#
+# (Notes go below the loop, never above it: a running bash goes on reading this file at its old
+# offset once the loop ends, so bytes added above it would run as commands.)
