@@ -22,18 +22,18 @@ import time
 
 import torch
 
-import claims
-import distributed
+from evidence import claims
+from experiment import distributed
 import experts
-import figures
-import provenance
-import report
-import studies
-from checkpoints import CheckpointError
-from config import MATCHED_EXEC, POLICIES, PRESETS, QUICK, SINGLES, SPECS, Config  # noqa: F401 (train_toy's API)
-from config import parse_config as _parse_config
-from rollout import evaluate, record_episode, run_record
-from training import Log, Trainer, checkpoint_path
+from evidence import figures
+from experiment import provenance
+from evidence import tables
+from experiment import studies
+from experiment.checkpoints import CheckpointError
+from experiment.config import MATCHED_EXEC, POLICIES, PRESETS, QUICK, SINGLES, SPECS, Config  # noqa: F401 (train_toy's API)
+from experiment.config import parse_config as _parse_config
+from experiment.rollout import evaluate, record_episode, run_record
+from experiment.training import Log, Trainer, checkpoint_path
 
 
 def parse_config(argv: list[str] | None = None) -> Config:
@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
         world = distributed.init_from_env()  # this process's place under torchrun (a world of one otherwise)
         world.shard(cfg.batch_size)  # the global batch must split evenly over the ranks
         if world.main:  # the run owns its folders while it runs; then the temporaries a killed write left go
-            report.prepare_output(cfg.out, cfg.ckpt_dir, locks=locks)
+            tables.prepare_output(cfg.out, cfg.ckpt_dir, locks=locks)
     except ValueError as e:
         for lock in locks:
             lock.release()
@@ -86,7 +86,7 @@ def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
 
 def _run(cfg: Config, world: distributed.World, suite, identity: dict) -> dict:
     torch.set_num_threads(cfg.threads)
-    t_start, log, phases = time.perf_counter(), Log(world.main), report.Phases()
+    t_start, log, phases = time.perf_counter(), Log(world.main), tables.Phases()
     if world.main:
         print("config " + json.dumps(dataclasses.asdict(cfg)), flush=True)
     log("dist", world_size=world.size, rank=world.rank, balance_stats=cfg.balance_stats,
@@ -161,11 +161,11 @@ def _run(cfg: Config, world: distributed.World, suite, identity: dict) -> dict:
               "tasks": tasks, "expert_success": expert, "expert_out_of_steps": expert_out, "runs": runs,
               "comparisons": claims.default_comparisons(runs, tasks, cfg.n_exec), "gate_weights": alphas,
               "checkpoints_reused": n_cached, "policies_trained": len(names) - n_cached}
-    with report.ResultSet(cfg.out) as files:
+    with tables.ResultSet(cfg.out) as files:
         with phases("film"):
             figures.rollout_gif(films, f"{film_of}, seed {cfg.seeds[0]}, episode {cfg.eval_seed}",
                                files.path("rollouts.gif"))
-        md = report.write_default_run(result, files, phases, t_start, suite)
+        md = tables.write_default_run(result, files, phases, t_start, suite)
     print("\n" + md, flush=True)
     log("done", out=cfg.out, wall_s=time.perf_counter() - t_start)
     distributed.close(world)

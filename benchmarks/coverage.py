@@ -30,7 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import paired  # noqa: E402
+from evidence import paired  # noqa: E402
 
 # (sd of the seed effect, of the episode effect, of the interaction) per regime; for the binary
 # designs they are the sds on the logit scale of the policy-specific seed and episode effects,

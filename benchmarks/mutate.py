@@ -363,7 +363,7 @@ def main(argv: list[str] | None = None) -> int:
     md = report(mutants, status, time.perf_counter() - t0, files)
     if args.out:
         sys.path.insert(0, str(ROOT))
-        import provenance
+        from experiment import provenance
 
         head = (f"# Mutation testing of the method files\n\nWhat `python benchmarks/mutate.py --out {args.out}` "
                 f"printed on {time.strftime('%Y-%m-%d')} at commit {provenance.commit()} ({args.jobs} workers on this "

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-import report
+from evidence import tables
 import experts
 import toy_env
-import training
-from data import build_dataset
+from experiment import training
+from experiment.data import build_dataset
 from flow import euler_sample
 from moh import NonFiniteError, balance_loss, per_horizon_loss
 from policy import MoHPolicy, PolicyConfig
@@ -92,7 +92,7 @@ def test_render_before_reset_and_step_after_the_end_need_a_reset():
 def test_the_average_of_an_all_zero_row_has_a_real_interval():
     run = {"name": "x", "execution": "fixed", "r": None, "n_exec": 5, "episodes_per_task": 100,
            "success": {"a": 0.0, "b": 0.0}, "avg_success": 0.0, "throughput": 5.0}
-    row = report.success_table([run], ["a", "b"]).splitlines()[-1]
+    row = tables.success_table([run], ["a", "b"]).splitlines()[-1]
     assert row.split(" | ")[3] == "0.0 [0, 2]", row  # Wilson on the 200 pooled episodes: [0, 1.9 %]
 
 

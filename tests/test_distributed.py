@@ -6,12 +6,12 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
-import distributed
+from experiment import distributed
 import experts
 import toy_env
 import train_toy as tt
-import training
-from data import build_dataset
+from experiment import training
+from experiment.data import build_dataset
 from policy import MoHPolicy, PolicyConfig
 
 

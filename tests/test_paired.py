@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-import paired
+from evidence import paired
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 

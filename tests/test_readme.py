@@ -61,7 +61,7 @@ def test_paste_markers_come_in_pairs_and_never_nest(page):
 def test_every_section_made_from_committed_results_matches_them():
     """A table on a page whose results are in results/ is what those results make now
     (`python pages.py --update` remakes them); a page its results no longer give fails here."""
-    import pages
+    from evidence import pages
 
     assert pages.stale(ROOT) == []
 
@@ -69,10 +69,10 @@ def test_every_section_made_from_committed_results_matches_them():
 def test_the_costs_table_names_every_committed_decisive_batch_with_its_own_wall_time():
     """Each batch file of results/decisive/ (and of its studies*/ folders) has one row, whose wall time is
     the file's own `wall_seconds`: a cost on the pages is read, not typed."""
-    import sections
-    import provenance
+    from evidence import page_sources
+    from experiment import provenance
 
-    table = sections.decisive_costs()
+    table = page_sources.decisive_costs()
     folders = [("results/decisive", "runs")] + [(f"results/decisive/{p.name}", "studies")
                                                 for p in (ROOT / "results/decisive").glob("studies*")]
     assert ("results/decisive/studies", "studies") in folders
@@ -89,24 +89,24 @@ def test_a_cost_row_says_which_policies_its_batch_did_not_train_in_its_own_time(
     default policies (its file does not say whether they were on disk: W=32 of the scale study
     trained its four); a default batch that loaded checkpoints trained elsewhere says how many,
     since its wall time leaves them out."""
-    import sections
+    from evidence import page_sources
 
     default = ["H=10", "H=20", "H=30", "MoH{10,20,30}", "MoH{3..30}"]
-    assert sections.study_trains({"study": ["ate", "l1-error"], "policies": default}) == (0, 4)
-    assert sections.study_trains({"study": ["regression"], "policies": default}) == (3, 0)
-    assert sections.study_trains({"study": ["ablations"], "policies": default}) == (4, 2)  # and the default MoH{3..30}, H=30
-    row = [line for line in sections.decisive_costs().splitlines() if "`results/decisive/s8-9.json`" in line]
+    assert page_sources.study_trains({"study": ["ate", "l1-error"], "policies": default}) == (0, 4)
+    assert page_sources.study_trains({"study": ["regression"], "policies": default}) == (3, 0)
+    assert page_sources.study_trains({"study": ["ablations"], "policies": default}) == (4, 2)  # and the default MoH{3..30}, H=30
+    row = [line for line in page_sources.decisive_costs().splitlines() if "`results/decisive/s8-9.json`" in line]
     assert "8 of 10 policies trained before it and loaded" in row[0]
-    row = [line for line in sections.decisive_costs().splitlines() if "studies-scale/s0-W32.json`" in line]
+    row = [line for line in page_sources.decisive_costs().splitlines() if "studies-scale/s0-W32.json`" in line]
     assert "none of its own; 4 default ones from checkpoints where on disk, else trained inside it too" in row[0]
 
 
 def test_the_gate_table_gives_each_task_a_distribution_over_the_policys_horizons():
     """Over the first steps of a chunk every horizon is valid, so a row of the pasted gate table is
     a softmax's mean: its weights sum to 100 % (to the table's rounding), one per horizon."""
-    import sections
+    from evidence import page_sources
 
-    tables = sections.decisive_gate().split("### Gate weights of ")[1:]
+    tables = page_sources.decisive_gate().split("### Gate weights of ")[1:]
     assert [t.split(" ", 1)[0] for t in tables] == ["MoH{10,20,30}", "MoH{3..30}"]
     for table, n in zip(tables, (3, 10)):
         rows = [line.strip("|").split("|") for line in table.splitlines() if line.startswith("| ") and "h=" not in line

@@ -1,7 +1,7 @@
 """Spec of the tools around a run: what may be combined (`provenance.py`, one rule for every
-reader), the readers' one-line errors (`claims.py`, `paired.py`, `ledger.py`), pasting into the
-pages (`pages.py`) and what it pastes (`sections.py`), and a run's ownership of its output folder
-(`outputs.py`). Each test is one of the probes an adversarial user ran, named after the rule it pins."""
+reader), the readers' one-line errors (`claims.py`, `paired.py`, `merge.py`), pasting into the
+pages (`pages.py`) and what it pastes (`page_sources.py`), and a run's ownership of its output folder
+(`output_files.py`). Each test is one of the probes an adversarial user ran, named after the rule it pins."""
 
 import copy
 import json
@@ -14,15 +14,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import claims
-import ledger
-import outputs
-import pages
-import provenance
-import scale_reading
-import sections
+from evidence import claims
+from evidence import merge
+from experiment import output_files
+from evidence import pages
+from experiment import provenance
+from evidence import scale_winners
+from evidence import page_sources
 import train_toy as tt
-import training
+from experiment import training
 from policy import PolicyConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -102,24 +102,24 @@ def test_results_that_differ_in_a_group_are_refused_naming_the_field(runs, path,
 @pytest.mark.parametrize("content, message", [("", "empty"), ('{"config": {', "not valid JSON"), ("{}", "not a results"),
                                               ("[]", "not a results")])
 def test_claims_refuses_an_empty_truncated_or_foreign_file_in_one_line(tmp_path, content, message):
-    one_line_error(*cli("claims.py", saved(tmp_path, "r.json", content))[::2], message)
+    one_line_error(*cli("-m", "evidence.claims", saved(tmp_path, "r.json", content))[::2], message)
 
 
 @pytest.mark.parametrize("args", [(), ("--help",), ("-h",)])
 def test_claims_without_a_file_or_asked_for_help_prints_its_usage_not_a_read_error(args):
-    code, _, err = cli("claims.py", *args)
+    code, _, err = cli("-m", "evidence.claims", *args)
     assert code != 0 and err.startswith("usage: python claims.py RESULTS_JSON") and "cannot read" not in err, err
 
 
 def test_claims_refuses_files_in_the_wrong_places_and_runs_that_cannot_decide(runs, tmp_path):
     res = json.loads(runs["zero"].read_text())
     study = {k: v for k, v in res.items() if k != "runs"} | {"studies": {}}
-    one_line_error(*cli("claims.py", saved(tmp_path, "s.json", study))[::2], "holds --study results")
-    one_line_error(*cli("claims.py", str(runs["zero"]), str(runs["zero"]))[::2], "expected a --study run")
+    one_line_error(*cli("-m", "evidence.claims", saved(tmp_path, "s.json", study))[::2], "holds --study results")
+    one_line_error(*cli("-m", "evidence.claims", str(runs["zero"]), str(runs["zero"]))[::2], "expected a --study run")
     lacking = {**res, "runs": [r for r in res["runs"] if r["name"] != "H=20"]}
-    one_line_error(*cli("claims.py", saved(tmp_path, "l.json", lacking))[::2], "lacks H=20")
+    one_line_error(*cli("-m", "evidence.claims", saved(tmp_path, "l.json", lacking))[::2], "lacks H=20")
     maze = {**res, "tasks": ["UMaze"], "suite": "UMaze"}
-    one_line_error(*cli("claims.py", saved(tmp_path, "m.json", maze))[::2], "lacks task reach")
+    one_line_error(*cli("-m", "evidence.claims", saved(tmp_path, "m.json", maze))[::2], "lacks task reach")
 
 
 def test_claims_refuses_a_study_of_other_episodes_or_config(runs, tmp_path):
@@ -127,7 +127,7 @@ def test_claims_refuses_a_study_of_other_episodes_or_config(runs, tmp_path):
     for field, value in (("episodes_per_task", 4), ("train_steps", 99)):
         study = {k: v for k, v in res.items() if k != "runs"} | {"studies": {}}
         study["config"] = {**study["config"], field: value}
-        one_line_error(*cli("claims.py", str(runs["zero"]), saved(tmp_path, "s.json", study))[::2], f"config.{field}")
+        one_line_error(*cli("-m", "evidence.claims", str(runs["zero"]), saved(tmp_path, "s.json", study))[::2], f"config.{field}")
 
 
 def test_an_undecided_row_without_any_difference_is_not_sized_and_c4_names_the_real_throughputs(runs):
@@ -148,23 +148,23 @@ def test_an_undecided_row_without_any_difference_is_not_sized_and_c4_names_the_r
     assert "against 2)" in next(r for r in claims.default_claims(two) if r["id"] == "C4")["claim"]
 
 
-# -- paired.py and ledger.py ------------------------------------------------------------------
+# -- paired.py and merge.py ------------------------------------------------------------------
 
 
 def test_paired_refuses_an_empty_file_and_two_mazes_of_different_layouts(runs, tmp_path):
-    one_line_error(*cli("paired.py", saved(tmp_path, "e.json", ""), "H=10", str(runs["zero"]), "H=10")[::2], "empty")
+    one_line_error(*cli("-m", "evidence.paired", saved(tmp_path, "e.json", ""), "H=10", str(runs["zero"]), "H=10")[::2], "empty")
     res = json.loads(runs["zero"].read_text())
     a = {**res, "suite": "UMaze-custom-aaaa", "suite_key": {"maze_map": [[1, 0]]}, "tasks": ["UMaze-custom-aaaa"]}
     b = {**a, "suite_key": {"maze_map": [[0, 1]]}}
-    one_line_error(*cli("paired.py", saved(tmp_path, "a.json", a), "H=10", saved(tmp_path, "b.json", b), "H=10")[::2],
+    one_line_error(*cli("-m", "evidence.paired", saved(tmp_path, "a.json", a), "H=10", saved(tmp_path, "b.json", b), "H=10")[::2],
                    "suite_key")
-    code, out, _ = cli("paired.py", str(runs["zero"]), "H=10", str(runs["zero"]), "H=30")
+    code, out, _ = cli("-m", "evidence.paired", str(runs["zero"]), "H=10", str(runs["zero"]), "H=30")
     assert code == 0 and "| average |" in out
 
 
 def test_merged_seeds_equal_the_run_that_trained_them_together(runs):
     both = json.loads(runs["both"].read_text())
-    merged = ledger.merge_seeds([(str(runs["zero"]), json.loads(runs["zero"].read_text())),
+    merged = merge.merge_seeds([(str(runs["zero"]), json.loads(runs["zero"].read_text())),
                                  (str(runs["one"]), json.loads(runs["one"].read_text()))])
     assert merged["config"]["seeds"] == [0, 1] and merged["runs"] == both["runs"]
     assert merged["comparisons"] == both["comparisons"] and merged["gate_weights"] == both["gate_weights"]
@@ -174,19 +174,19 @@ def test_merged_seeds_equal_the_run_that_trained_them_together(runs):
 def test_merging_refuses_shared_seeds_other_fingerprints_and_other_configs(runs):
     zero, one = (json.loads(runs[k].read_text()) for k in ("zero", "one"))
     with pytest.raises(ValueError, match="^seeds: training seed 0 is in both"):
-        ledger.merge_seeds([("A", zero), ("B", zero)])
+        merge.merge_seeds([("A", zero), ("B", zero)])
     for path, value in (("provenance", {**one["provenance"], "fingerprint": "f" * 16}),
                         ("config", {**one["config"], "lr": 0.1})):
         with pytest.raises(ValueError, match="cannot be combined"):
-            ledger.merge_seeds([("A", zero), ("B", {**one, path: value})])
+            merge.merge_seeds([("A", zero), ("B", {**one, path: value})])
     with pytest.raises(ValueError, match="^policies: "):
-        ledger.merge_seeds([("A", zero), ("B", {**one, "runs": [r for r in one["runs"] if r["name"] != "H=10"]})])
+        merge.merge_seeds([("A", zero), ("B", {**one, "runs": [r for r in one["runs"] if r["name"] != "H=10"]})])
 
 
 def _study_result(both: dict, seeds: list[int]) -> dict:
     """A --study result on `seeds` made from the quick two-seed run's records: its fixed runs
     renamed into the ATE study's rows, and an l1-error row per single horizon."""
-    import studies
+    from experiment import studies
 
     rename = {"H=30": "baseline H=30", "H=10": "baseline H=30 + ATE", studies.DENSE: studies.DENSE,
               "MoH{10,20,30}": f"{studies.DENSE} + ATE"}
@@ -205,7 +205,7 @@ def _study_result(both: dict, seeds: list[int]) -> dict:
 def test_study_results_on_disjoint_seeds_merge_into_what_one_run_of_all_the_seeds_holds(runs):
     both = json.loads(runs["both"].read_text())
     joint, zero, one = (_study_result(both, seeds) for seeds in ([0, 1], [0], [1]))
-    merged = ledger.merge_seeds([("one", one), ("zero", zero)])  # in any order
+    merged = merge.merge_seeds([("one", one), ("zero", zero)])  # in any order
     assert merged["config"]["seeds"] == [0, 1] and merged["studies"] == joint["studies"]
     assert merged["studies"]["ate"]["comparisons"] != zero["studies"]["ate"]["comparisons"]
     assert [m["seeds"] for m in merged["merged_from"]] == [[1], [0]]
@@ -221,21 +221,21 @@ def test_merging_study_results_refuses_other_studies_settings_summaries_and_a_de
              (json.loads(runs["one"].read_text()), "^zero: holds --study results, one a default run's")]
     for other, message in cases:
         with pytest.raises(ValueError, match=message):
-            ledger.merge_seeds([("zero", zero), ("one", other)])
+            merge.merge_seeds([("zero", zero), ("one", other)])
     summary = {"task": "reach", "steps": []}
     with pytest.raises(ValueError, match="^studies: thresholds keeps summaries over its seeds"):
-        ledger.merge_seeds([("zero", {**zero, "studies": {"thresholds": summary}}),
+        merge.merge_seeds([("zero", {**zero, "studies": {"thresholds": summary}}),
                             ("one", {**one, "studies": {"thresholds": summary}})])
     with pytest.raises(ValueError, match="^seeds: training seed 0 is in both"):
-        ledger.merge_seeds([("zero", zero), ("again", zero)])
+        merge.merge_seeds([("zero", zero), ("again", zero)])
 
 
 def _scale_result(both: dict, cells: dict[str, list[int]]) -> dict:
     """A --study scale result holding `cells` (scale point -> training seeds) made from the quick
     two-seed run's records: its single horizons and MoH{10,20,30} at each point (the same outcomes
     at every point), and a gate weight per seed that depends on the point and the seed."""
-    import scale
-    import studies
+    from experiment import scale
+    from experiment import studies
 
     bases = [*scale.SCALE_SINGLES, scale.SCALE_MOH]
     runs = [{**r, "name": f"{r['name']} at {point}", "point": point}
@@ -254,26 +254,26 @@ def test_scale_batches_of_points_and_seeds_merge_into_what_one_run_of_every_cell
     both = json.loads(runs["both"].read_text())
     joint = _scale_result(both, {"W=16": [0, 1], "W=32": [0, 1]})
     parts = [_scale_result(both, cells) for cells in ({"W=32": [0, 1]}, {"W=16": [1]}, {"W=16": [0]})]
-    merged = ledger.merge_seeds([(f"b{i}", part) for i, part in enumerate(parts)])  # in any order
+    merged = merge.merge_seeds([(f"b{i}", part) for i, part in enumerate(parts)])  # in any order
     assert merged["studies"] == joint["studies"] and merged["config"]["seeds"] == [0, 1]
     assert merged["studies"]["scale"]["gate"][0]["half95_pct"] is not None  # one seed a batch, two merged
     assert [m["scale_points"] for m in merged["merged_from"]] == [["W=32"], ["W=16"], ["W=16"]]
     assert set(claims.study_claims(merged["studies"])) == {"C9"}
     with pytest.raises(ValueError, match="^seeds: training seed 0 at scale point W=16 is in both b0 and b1"):
-        ledger.merge_seeds([("b0", parts[2]), ("b1", joint)])
+        merge.merge_seeds([("b0", parts[2]), ("b1", joint)])
     with pytest.raises(ValueError, match="^studies: b1 holds \\['ate', 'l1-error'\\]; scale batches merge only"):
-        ledger.merge_seeds([("b0", parts[0]), ("b1", _study_result(both, [1]))])
+        merge.merge_seeds([("b0", parts[0]), ("b1", _study_result(both, [1]))])
     old = copy.deepcopy(parts[1])
     del old["studies"]["scale"]["gate"][0]["per_seed_pct"]
     with pytest.raises(ValueError, match="^studies.scale.gate: b1 keeps no per-seed weights"):
-        ledger.merge_seeds([("b0", parts[0]), ("b1", old)])
+        merge.merge_seeds([("b0", parts[0]), ("b1", old)])
 
 
 def test_c9_has_no_verdict_until_every_scale_point_holds_its_planned_seeds(runs):
     """C9 runs in batches over sittings: a verdict read off the first batches would be read before
     its planned cells (seeds 0-4; 0-2 at W=128) are in, so until then the row is interim. Twice
     the steps is the plateau check beside C9, not one of its points (2026-12-19)."""
-    import scale
+    from experiment import scale
 
     both = json.loads(runs["both"].read_text())  # seeds 0, 1; seeds 2-5 relabel their records
     both = {**both, "runs": both["runs"] + [{**r, "seed": r["seed"] + k} for k in (2, 4) for r in both["runs"]]}
@@ -315,7 +315,7 @@ def test_each_scale_points_winner_is_its_best_single_horizon_on_the_task_against
             r["outcomes"] = {t: [float(solved(t))] * len(v) for t, v in r["outcomes"].items()}
             r["success"] = {t: float(solved(t)) for t in r["outcomes"]}
             r["avg_success"] = float(np.mean(list(r["success"].values())))
-    rows = scale_reading.scale_winners(scale_runs)
+    rows = scale_winners.scale_winners(scale_runs)
     assert claims.best_single_at(scale_runs, "W=64") == "H=30"  # best on the average ...
     assert next(r for r in rows if (r["point"], r["task"]) == ("W=64", "push-park"))["a"] == "H=10 at W=64"  # ... not here
     assert [(r["point"], r["task"]) for r in rows] == [(p, t) for p in ("W=16", "W=64") for t in ("reach", "push-park")]
@@ -325,12 +325,12 @@ def test_each_scale_points_winner_is_its_best_single_horizon_on_the_task_against
         assert mean[r["a"]] == max(mean.values()) and mean[r["b"]] == min(mean.values()) and r["diff"] >= 0
         assert r["a"].endswith(f" at {r['point']}") and r["seeds"] == 2
         assert r["verdict"] == claims.paired.verdict(r["ci95"], +1, "superior")
-    assert "Does the winner on `push-park` move?" in scale_reading.scale_winners_markdown(scale_runs)
+    assert "Does the winner on `push-park` move?" in scale_winners.scale_winners_markdown(scale_runs)
     twice = [{**r, "name": r["name"].replace("W=64", "W=128, 2x steps"), "point": "W=128, 2x steps"}
              for r in scale_runs if r["point"] == "W=64"]  # the plateau check is not a point of the question
-    assert scale_reading.scale_winners(scale_runs + twice) == rows
+    assert scale_winners.scale_winners(scale_runs + twice) == rows
     with pytest.raises(ValueError, match="^tasks: expected some of \\['reach'"):
-        scale_reading.scale_winners(scale_runs, tasks=("stack",))
+        scale_winners.scale_winners(scale_runs, tasks=("stack",))
 
 
 def test_the_push_park_winner_moves_only_when_two_points_decidedly_crown_different_horizons():
@@ -338,16 +338,16 @@ def test_the_push_park_winner_moves_only_when_two_points_decidedly_crown_differe
         return {"point": point, "task": task, "a": f"{best} at {point}", "verdict": verdict}
 
     moved = [row("W=16", "H=10", "held"), row("W=64", "H=30", "held"), row("W=64", "H=10", "held", "reach")]
-    assert scale_reading.winner_moves(moved).startswith("it moves: H=10 at `W=16`, H=30 at `W=64`")
-    assert scale_reading.winner_moves(moved, "reach").startswith("it does not move: H=10")
+    assert scale_winners.winner_moves(moved).startswith("it moves: H=10 at `W=16`, H=30 at `W=64`")
+    assert scale_winners.winner_moves(moved, "reach").startswith("it does not move: H=10")
     same = [row("W=16", "H=10", "held"), row("W=64", "H=10", "held")]
-    assert scale_reading.winner_moves(same) == "it does not move: H=10 is decidedly best at every point"
+    assert scale_winners.winner_moves(same) == "it does not move: H=10 is decidedly best at every point"
     one = [row("W=16", "H=10", "held"), row("W=32, 1/3 steps", "H=30", "undecided")]
-    assert scale_reading.winner_moves(one) == ("not shown to move: decidedly best only H=10 at `W=16`; "
+    assert scale_winners.winner_moves(one) == ("not shown to move: decidedly best only H=10 at `W=16`; "
                                         "no decided winner at `W=32, 1/3 steps`")  # different, but not both decided
-    assert scale_reading.winner_moves([row("W=16", "H=10", "level")]) == "not shown to move: no point has a decided winner"
+    assert scale_winners.winner_moves([row("W=16", "H=10", "level")]) == "not shown to move: no point has a decided winner"
     with pytest.raises(ValueError, match="^rows: expected best-against-worst records on 'push-park'"):
-        scale_reading.winner_moves(moved[2:])
+        scale_winners.winner_moves(moved[2:])
 
 
 def test_the_claims_note_says_each_scale_point_has_its_own_seeds_while_their_seeds_differ(runs):
@@ -362,7 +362,7 @@ def test_the_claims_note_says_each_scale_point_has_its_own_seeds_while_their_see
 def test_the_study_page_says_how_many_seeds_each_comparison_pairs_when_rows_differ(runs):
     """Merged scale batches pair W=16 on seeds 0-1 and W=32 on seed 0: a header "over the 2 training
     seed(s)" would pass W=32's episodes-only intervals off as two seeds' (it did, until 2026-12-19)."""
-    import studies
+    from experiment import studies
 
     both = json.loads(runs["both"].read_text())
     page = studies.markdown({**_scale_result(both, {"W=16": [0, 1], "W=32": [0]}), "wall_seconds": 1.0})
@@ -427,7 +427,7 @@ def test_a_certified_fingerprint_has_a_committed_control_that_holds_its_referenc
 
 
 def test_scale_points_choose_the_policies_a_scale_batch_trains_and_bad_labels_are_refused():
-    from config import Config
+    from experiment.config import Config
 
     cfg = Config(study=["scale"], scale_points=["W=16", "W=32, 1/3 steps"])
     assert cfg.policy_names() == ["H=10 @W=16", "H=20 @W=16", "H=30 @W=16", "MoH{10,20,30} @W=16",
@@ -449,7 +449,7 @@ def test_joined_mazes_hold_a_policy_over_every_files_task_and_drop_one_missing_a
 
     a = {**res, "suite": "A", "tasks": ["A"], "runs": [run("H=10", "A", [1, 1]), run("H=30", "A", [0, 1])]}
     b = {**res, "suite": "B", "tasks": ["B"], "runs": [run("H=10", "B", [0, 0], throughput=7.0)]}
-    joined, tasks = ledger.merge_tasks([("a", a), ("b", b)])
+    joined, tasks = merge.merge_tasks([("a", a), ("b", b)])
     assert tasks == ["A", "B"] and [r["name"] for r in joined] == ["H=10"]
     (r,) = joined
     assert r["success"] == {"A": 1.0, "B": 0.0} and r["outcomes"] == {"A": [1, 1], "B": [0, 0]}
@@ -463,13 +463,13 @@ def test_joining_mazes_refuses_the_toy_other_seeds_other_episodes_and_duplicate_
                                           "out_of_steps": {name: 1}} for r in res["runs"]],
                                 "expert_success": {name: 1.0}, "expert_out_of_steps": {name: 0}}
     a, b = maze("UMaze"), maze("Medium")
-    assert "| H=10 |" in ledger.tasks_markdown([("a", a), ("b", b)])
+    assert "| H=10 |" in merge.tasks_markdown([("a", a), ("b", b)])
     for other, message in ((res, "^suite: "), (maze("Medium", seeds=[1]), "^config.seeds: "),
                            (maze("Medium", episodes_per_task=4), "^config.episodes_per_task: "),
                            (maze("UMaze"), "^tasks: expected files with distinct tasks")):
         with pytest.raises(ValueError, match=message):
-            ledger.merge_tasks([("a", a), ("b", other)])
-    one_line_error(*cli("ledger.py", "tasks", str(tmp_path / "missing.json"), str(runs["zero"]))[::2], "cannot read")
+            merge.merge_tasks([("a", a), ("b", other)])
+    one_line_error(*cli("-m", "evidence.merge", "tasks", str(tmp_path / "missing.json"), str(runs["zero"]))[::2], "cannot read")
 
 
 # -- pages.py ---------------------------------------------------------------------------------
@@ -532,7 +532,7 @@ def test_pasting_refuses_a_symlinked_page(site):
 
 
 def test_a_figure_is_stale_when_the_numbers_it_plots_are_not_what_its_results_give_now(site, monkeypatch):
-    import figures
+    from evidence import figures
 
     rows = [{"id": "C2", "a": "MoH", "b": "H=20", "task": "average", "diff": 0.033, "ci95": (-0.041, 0.107),
              "verdict": "undecided"},
@@ -571,18 +571,18 @@ def test_a_rerun_into_a_used_folder_leaves_no_file_of_the_earlier_run(runs, tmp_
 def test_a_second_run_on_a_held_folder_is_refused_and_a_dead_holder_leaves_no_lock(tmp_path, capsys):
     out = tmp_path / "run"
     out.mkdir()
-    lock = outputs.FolderLock(out)
+    lock = output_files.FolderLock(out)
     with pytest.raises(SystemExit) as stop:
         tt.main([*QUICK, "--out", str(out)])
     err = capsys.readouterr().err
     assert stop.value.code == 2 and "is in use by another run" in err and err.count("\n") == 1
     lock.release()
-    holder = subprocess.Popen([sys.executable, "-c", "import outputs, sys, time; outputs.FolderLock(sys.argv[1]); "
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from experiment import output_files; output_files.FolderLock(sys.argv[1]); "
                                "print('held', flush=True); time.sleep(60)", str(out)], cwd=ROOT, stdout=subprocess.PIPE)
     assert holder.stdout.readline().strip() == b"held"
     holder.kill()
     holder.wait()
-    outputs.FolderLock(out).release()  # the killed holder's lock went with it
+    output_files.FolderLock(out).release()  # the killed holder's lock went with it
 
 
 def test_a_worker_refuses_a_job_once_the_code_on_disk_differs_from_the_runs():
@@ -632,9 +632,9 @@ def test_a_sized_row_whose_seed_variance_is_estimated_at_zero_says_its_plan_can_
 def test_claims_read_studies_run_apart_each_on_its_own_seeds_and_never_one_claim_twice():
     """C6 from an `ate` batch of seeds 2-3 and C8 from a `regression` batch of seeds 4-6: the
     table decides both and its note names each claim's own seeds; two results deciding C6 are refused."""
-    import provenance
+    from experiment import provenance
 
-    res = provenance.load(Path(claims.__file__).parent / "results/decisive/s0-1.json", "runs")
+    res = provenance.load(ROOT / "results/decisive/s0-1.json", "runs")
     rng = np.random.default_rng(0)
 
     def runs_of(names, seeds):
@@ -677,12 +677,12 @@ def _as_maze(res: dict, maze: str, task: str) -> dict:
 def test_maze_claims_read_c1a_on_the_shorter_maze_c1b_on_the_longer_and_the_rest_on_their_average(runs):
     res = json.loads(runs["both"].read_text())
     medium, large = _as_maze(res, "Medium", "reach"), _as_maze(res, "Large", "push-park")
-    joined, tasks = ledger.merge_tasks([("medium", medium), ("large", large)])
+    joined, tasks = merge.merge_tasks([("medium", medium), ("large", large)])
     rows = {r["id"]: r for r in claims.default_claims({"runs": joined, "tasks": tasks, "config": res["config"]},
                                                       claims.MAZE_TASKS)}
     assert rows["C1a"]["task"] == "Medium" and rows["C1b"]["task"] == "Large"
     for cid, toy_task in (("C1a", "reach"), ("C1b", "push-park")):  # the maze's outcomes are that toy task's
-        (toy,) = __import__("paired").compare(res["runs"], rows[cid]["a"], rows[cid]["b"], res["tasks"], only=[toy_task])
+        (toy,) = claims.paired.compare(res["runs"], rows[cid]["a"], rows[cid]["b"], res["tasks"], only=[toy_task])
         assert rows[cid]["diff"] == pytest.approx(toy["diff"]) and rows[cid]["ci95"] == pytest.approx(toy["ci95"])
     assert {rows[c]["task"] for c in ("C2", "C3", "C4", "C4b")} == {"average"}
     dense = [r for r in joined if r["name"] == "MoH{3..30}" and r["execution"] == "fixed"]
@@ -699,45 +699,45 @@ def test_maze_pages_wait_for_both_mazes_then_paste_their_claims_tables_and_costs
     """Each maze folder of results/decisive/mazes/ merges on its own; the Claims table reads once
     Medium and Large are both in, and each maze batch has a row in the costs table."""
     res = json.loads(runs["both"].read_text())
-    monkeypatch.setattr(sections, "ROOT", tmp_path)
-    assert "none yet" in sections.maze_tables() and "not read yet" in sections.maze_claims()
+    monkeypatch.setattr(page_sources, "ROOT", tmp_path)
+    assert "none yet" in page_sources.maze_tables() and "not read yet" in page_sources.maze_claims()
     for maze, task in (("Medium", "reach"), ("Large", "push-park")):
-        (tmp_path / sections.MAZES / maze).mkdir(parents=True)
+        (tmp_path / page_sources.MAZES / maze).mkdir(parents=True)
         if maze == "Large":  # while Large's batches land, each maze keeps its own tables (joined ones would refuse)
             first = json.loads(json.dumps(_as_maze(res, maze, task)))  # its own config, not res's
             first["config"]["seeds"], first["runs"] = [0], [r for r in first["runs"] if r["seed"] == 0]
-            (tmp_path / sections.MAZES / maze / "s0.json").write_text(json.dumps(first))
-            tables = sections.maze_tables()
+            (tmp_path / page_sources.MAZES / maze / "s0.json").write_text(json.dumps(first))
+            tables = page_sources.maze_tables()
             assert "(now Medium 0, 1, Large 0)" in tables and "| Medium | Large |" not in tables
             assert "| policy | Medium | average |" in tables and "| policy | Large | average |" in tables
             assert tables.index("**PointMaze Medium**") < tables.index("| policy | Medium |") \
                    < tables.index("**PointMaze Large**") < tables.index("| policy | Large |")
-            (tmp_path / sections.MAZES / maze / "s0.json").unlink()
-        (tmp_path / sections.MAZES / maze / "s0-1.json").write_text(json.dumps(_as_maze(res, maze, task)))
+            (tmp_path / page_sources.MAZES / maze / "s0.json").unlink()
+        (tmp_path / page_sources.MAZES / maze / "s0-1.json").write_text(json.dumps(_as_maze(res, maze, task)))
         if maze == "Medium":
-            assert "not yet: results/decisive/mazes/Large/ (no batch)" in sections.maze_claims()
-            assert "| policy | Medium | average |" in sections.maze_tables()  # one maze: its own run's tables
-    table = sections.maze_claims()
+            assert "not yet: results/decisive/mazes/Large/ (no batch)" in page_sources.maze_claims()
+            assert "| policy | Medium | average |" in page_sources.maze_tables()  # one maze: its own run's tables
+    table = page_sources.maze_claims()
     assert "not read yet" not in table and "H=10 − H=30 on Medium:" in table and "H=30 − H=10 on Large:" in table
     for maze, task in (("Medium", "reach"), ("Large", "push-park")):  # on the decisive episodes: wait for 0-4
         decisive = _as_maze(res, maze, task)
         decisive["config"]["eval_seed"] = claims.DECISIVE_EVAL_SEED
-        (tmp_path / sections.MAZES / maze / "s0-1.json").write_text(json.dumps(decisive))
+        (tmp_path / page_sources.MAZES / maze / "s0-1.json").write_text(json.dumps(decisive))
     assert "not yet: results/decisive/mazes/Medium/ (training seeds 0, 1 of 0–4), results/decisive/mazes/Large/ " \
-           "(training seeds 0, 1 of 0–4)." in sections.maze_claims()
-    assert "| Medium | Large | average |" in sections.maze_tables()
-    costs = sections.decisive_costs()
+           "(training seeds 0, 1 of 0–4)." in page_sources.maze_claims()
+    assert "| Medium | Large | average |" in page_sources.maze_tables()
+    costs = page_sources.decisive_costs()
     assert "`results/decisive/mazes/Medium/s0-1.json` | PointMaze Medium" in costs
     assert "`results/decisive/mazes/Large/s0-1.json` | PointMaze Large" in costs
 
 
 def test_scale_batches_from_their_own_commit_give_the_claims_row_the_figure_and_cost_rows(runs, tmp_path, monkeypatch):
-    """results/decisive/studies-scale/ merges its batches of points and seeds (`ledger.merge_scale`),
+    """results/decisive/studies-scale/ merges its batches of points and seeds (`merge.merge_scale`),
     is read beside the default runs though its code differs (`provenance.OWN_COMMIT`), and gives
     C9's row, the scale figure's numbers and one cost row per batch naming its points."""
     both = json.loads(runs["both"].read_text())
-    monkeypatch.setattr(sections, "ROOT", tmp_path)
-    assert sections.scale_figure() == ""  # no batch: no figure, and none is stale
+    monkeypatch.setattr(page_sources, "ROOT", tmp_path)
+    assert page_sources.scale_figure() == ""  # no batch: no figure, and none is stale
     (tmp_path / "results/decisive/studies-scale").mkdir(parents=True)
     (tmp_path / "results/decisive/s0-1.json").write_text(json.dumps(both))
     moved = {"commit": provenance.OWN_COMMIT["scale"][0] + "12345", "fingerprint": "0" * 16}
@@ -746,24 +746,24 @@ def test_scale_batches_from_their_own_commit_give_the_claims_row_the_figure_and_
         res = _scale_result(both, cells)
         (tmp_path / "results/decisive/studies-scale" / name).write_text(
             json.dumps({**res, "provenance": {**res["provenance"], **moved}}))
-    claims_table = sections.decisive("claims")()
+    claims_table = page_sources.decisive("claims")()
     assert "| C9 |" in claims_table and "not decided by this run: `--study scale`" not in claims_table
-    data = sections.scale_figure()
+    data = page_sources.scale_figure()
     assert data.splitlines()[0].startswith("W=16 | H=10 | reach |") and "(2)" in data
-    costs = sections.decisive_costs()
+    costs = page_sources.decisive_costs()
     assert costs.count("studies `scale` (points W=16)") == 2 and "(points W=32) | 0, 1 |" in costs
     assert "resumed" not in costs  # a batch without a log beside it ran in one go
     (tmp_path / "results/decisive/studies-scale/s1-W16.log").write_text("config {}\nphase=resume\nconfig {}\n")
-    row = [line for line in sections.decisive_costs().splitlines() if "s1-W16.json`" in line]
+    row = [line for line in page_sources.decisive_costs().splitlines() if "s1-W16.json`" in line]
     assert "in the last of the 2 runs it resumed across (their output: `s1-W16.log`) | its own 4 policies a seed, " \
            "across those runs" in row[0]
     default = both["config"]["policies"]
-    assert sections.study_trains({"study": ["scale"], "scale_points": ["W=16"], "policies": default}) == (4, 0)
-    assert sections.study_trains({"study": ["scale"], "scale_points": ["W=32"], "policies": default}) == (0, 4)
+    assert page_sources.study_trains({"study": ["scale"], "scale_points": ["W=16"], "policies": default}) == (4, 0)
+    assert page_sources.study_trains({"study": ["scale"], "scale_points": ["W=32"], "policies": default}) == (0, 4)
 
 
 def test_the_rollout_gif_shows_every_task_side_by_side_and_a_finished_episode_holds_its_last_frame(tmp_path):
-    import figures
+    from evidence import figures
     from PIL import Image
 
     def frames(*colors):  # solid 20x20 frames, one per color

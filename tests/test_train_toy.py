@@ -13,16 +13,16 @@ import numpy as np
 import pytest
 import torch
 
-import report
+from evidence import tables
 import experts
 import toy_env
 import train_toy as tt
-import training
+from experiment import training
 from hypothesis import given, settings, strategies as st
 
-from checkpoints import CheckpointError, Partial, load_checkpoint, save_checkpoint
+from experiment.checkpoints import CheckpointError, Partial, load_checkpoint, save_checkpoint
 from conftest import QUICK_RUN
-from data import build_dataset, data_stats
+from experiment.data import build_dataset, data_stats
 from policy import PolicyConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -215,7 +215,7 @@ def test_an_interrupted_write_leaves_no_file(tmp_path):
         raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        report.atomic_write(tmp_path / "results.json", interrupted)
+        tables.atomic_write(tmp_path / "results.json", interrupted)
     assert list(tmp_path.iterdir()) == []
 
 
@@ -392,12 +392,12 @@ def test_an_unwritable_output_folder_fails_at_once_with_one_line(tmp_path, capsy
 
 
 def test_a_result_set_is_replaced_whole_or_not_at_all(tmp_path, monkeypatch):
-    with report.ResultSet(tmp_path) as files:
-        report.write_text(files.path("results.md"), "old")
-        report.write_text(files.path("results.json"), "old")
+    with tables.ResultSet(tmp_path) as files:
+        tables.write_text(files.path("results.md"), "old")
+        tables.write_text(files.path("results.json"), "old")
     with pytest.raises(RuntimeError):  # a failure while the new set is written: the old set stays
-        with report.ResultSet(tmp_path) as files:
-            report.write_text(files.path("results.md"), "new")
+        with tables.ResultSet(tmp_path) as files:
+            tables.write_text(files.path("results.md"), "new")
             raise RuntimeError
     assert sorted(p.name for p in tmp_path.iterdir()) == [".result-set", "results.json", "results.md"]
     assert (tmp_path / "results.md").read_text() == "old"
@@ -411,9 +411,9 @@ def test_a_result_set_is_replaced_whole_or_not_at_all(tmp_path, monkeypatch):
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         with pytest.raises(KeyboardInterrupt):
-            with report.ResultSet(tmp_path) as files:
-                report.write_text(files.path("results.md"), "new")
-                report.write_text(files.path("results.json"), "new")
+            with tables.ResultSet(tmp_path) as files:
+                tables.write_text(files.path("results.md"), "new")
+                tables.write_text(files.path("results.json"), "new")
                 monkeypatch.setattr(os, "replace", interrupted_replace)
     finally:
         monkeypatch.undo()
@@ -447,7 +447,7 @@ def test_increments_decode_to_the_chunk_start_relative_positions():
     _, increments = build_dataset(demos, 12, "increments")
     torch.testing.assert_close(increments[:, 0], positions[:, 0])  # step 1 is relative to the agent
     torch.testing.assert_close(increments[:, 1:], positions[:, 1:] - positions[:, :-1])
-    from data import decode
+    from experiment.data import decode
     torch.testing.assert_close(decode(increments, "increments"), positions, atol=1e-5, rtol=0)
     with pytest.raises(ValueError, match="representation"):
         build_dataset(demos, 12, "velocities")

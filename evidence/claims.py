@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-import paired
-import provenance
+from evidence import paired
+from experiment import provenance
 
 DENSE, BASELINE, MATCHED = "MoH{3..30}", "H=30", "MoH{3..30} fixed 10"
 
@@ -242,7 +242,7 @@ def _scale_claim(runs: list[dict], points: list[str], seeds=None) -> dict:
     """C9: at each of C9_POINTS, MoH{10,20,30} - that point's best single horizon, non-inferior
     within delta; interim until every one holds `seeds` (on the decisive plan, the first three at
     W=128: C9_THREE_SEED_POINTS)."""
-    import scale  # here, not at the top: scale imports this module
+    from experiment import scale  # here, not at the top: scale imports this module
 
     tasks, parts = list(runs[0]["outcomes"]), []
     plan, seeds = seeds is not None, sorted(seeds if seeds is not None else {r["seed"] for r in runs})

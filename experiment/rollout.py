@@ -18,7 +18,7 @@ from torch import Tensor
 
 import toy_env
 from consensus import AdaptiveTemporalEnsemble, consensus_length
-from data import decode
+from experiment.data import decode
 from policy import MoHPolicy, Prediction
 
 

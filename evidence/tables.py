@@ -12,8 +12,8 @@ import time
 
 import numpy as np
 
-import claims
-from outputs import ResultSet, atomic_write, prepare_output, write_json, write_text  # noqa: F401 (the API)
+from evidence import claims
+from experiment.output_files import ResultSet, atomic_write, prepare_output, write_json, write_text  # noqa: F401 (the API)
 
 # ---------------------------------------------------------------------------------------
 # Statistics
@@ -139,7 +139,7 @@ def default_run_markdown(result: dict) -> str:
 def write_default_run(result: dict, files: "ResultSet", phases: "Phases", t_start: float, suite=None) -> str:
     """The default run's figures, results.md and results.json into `files`; returns results.md.
     `suite` draws the tasks' figure (the toy's by default)."""
-    import figures
+    from evidence import figures
 
     runs, tasks, dense, cfg = result["runs"], result["tasks"], "MoH{3..30}", result["config"]
     fixed, dense_runs = main_and_dense(runs, cfg["n_exec"])

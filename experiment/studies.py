@@ -37,16 +37,16 @@ import time
 import numpy as np
 import torch
 
-import claims
+from evidence import claims
 import experts
-import figures
-import paired
-import report
-import scale
+from evidence import figures
+from evidence import paired
+from evidence import tables
+from experiment import scale
 import toy_env
-import training
+from experiment import training
 from moh import horizons_from_stride
-from rollout import GATE_STEPS, NormalizedPolicy, evaluate, run_record
+from experiment.rollout import GATE_STEPS, NormalizedPolicy, evaluate, run_record
 
 DENSE = "MoH{3..30}"
 SINGLES = ("H=10", "H=20", "H=30")
@@ -78,7 +78,7 @@ class StudyContext:
     eval_seeds: list[int]
     policy: Callable[..., NormalizedPolicy]  # (policy name, seed[, objective]) -> trained policy
     train_demos: Callable[[int], dict]  # training seed -> {task: its training demonstrations}
-    path: Callable[[str], object]  # a file name of the run's results -> where to write it (report.ResultSet)
+    path: Callable[[str], object]  # a file name of the run's results -> where to write it (tables.ResultSet)
     _fixed: dict = dataclasses.field(default_factory=dict)
 
     def fixed(self, name: str, seed: int) -> dict:
@@ -305,7 +305,7 @@ def runs_table(name: str, title: str):
     `title` is formatted with the run's config and the record (e.g. "{n_exec}")."""
     def render(rec: dict, cfg: dict, tasks: list[str]) -> str:
         return (f"### Study `{name}`: {title.format(**cfg, **rec)}, seeds {cfg['seeds']}\n\n"
-                f"{report.success_table(rec['runs'], tasks)}\n")
+                f"{tables.success_table(rec['runs'], tasks)}\n")
     return render
 
 
@@ -330,7 +330,7 @@ def markdown(result: dict) -> str:
             n = sorted({c["seeds"] for c in rec["comparisons"]})
             over = f"the {n[0]} training seed(s)" if len(n) == 1 else "each row's training seeds (its last column)"
             md += (f"\nPaired differences of success (points, a − b, 95% interval over {over} and the episodes; "
-                   f"see paired.py):\n\n{report.comparison_table(rec['comparisons'], tasks, len(n) > 1)}\n")
+                   f"see paired.py):\n\n{tables.comparison_table(rec['comparisons'], tasks, len(n) > 1)}\n")
         sections.append(md)
     return "\n".join(sections) + f"\nwall time: {result['wall_seconds']:.0f} s\n"
 
@@ -381,7 +381,7 @@ def run(cfg, tasks: list[str], eval_seeds: list[int], trainer: training.Trainer,
             cache[name, seed, objective] = trainer.normalized(name, seed, objective)
         return cache[name, seed, objective]
 
-    with report.ResultSet(cfg.out) as files:  # every file of the set replaced together at the end
+    with tables.ResultSet(cfg.out) as files:  # every file of the set replaced together at the end
         ctx = StudyContext(cfg, tasks, eval_seeds, policy, lambda seed: trainer.data(seed).demos, files.path,
                            fixed)
         records = {}
@@ -395,8 +395,8 @@ def run(cfg, tasks: list[str], eval_seeds: list[int], trainer: training.Trainer,
                   "wall_seconds": time.perf_counter() - t_start, "studies": records}
         md = markdown(result)
         print("\n" + md, flush=True)
-        report.write_text(files.path("results.md"), md)
-        report.write_json(files.path("results.json"), result)
+        tables.write_text(files.path("results.md"), md)
+        tables.write_json(files.path("results.json"), result)
     wall = result["wall_seconds"]
     trainer.log("done", out=cfg.out, wall_s=wall)
     return result

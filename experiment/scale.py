@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
-import claims
-import figures
-import paired
-import report
-from rollout import GATE_STEPS, run_record
+from evidence import claims
+from evidence import figures
+from evidence import paired
+from evidence import tables
+from experiment.rollout import GATE_STEPS, run_record
 
 # The scale study's points: (label, run-level overrides of the policy), the default run's own first
 # among the widths; then the under-trained contrast and the widest width at twice the steps.
@@ -152,6 +152,6 @@ def render_scale(rec: dict, cfg: dict, tasks: list[str]) -> str:
         gate.append(f"| {g['point']} | " + " | ".join(cells) + " |")
     return (f"### Study `scale`: H = 10, 20, 30 and MoH {{10, 20, 30}} at each width and training length, fixed "
             f"execution of {cfg['n_exec']}, seeds {cfg['seeds']} (the twice-the-steps point: the first "
-            f"{TWICE_SEEDS})\n\n{report.success_table(rec['runs'], tasks)}\n\nThe gate of MoH {{10, 20, 30}} at each "
+            f"{TWICE_SEEDS})\n\n{tables.success_table(rec['runs'], tasks)}\n\nThe gate of MoH {{10, 20, 30}} at each "
             "point: mean weight per horizon over the first 3 steps of its executed chunks, all tasks, ± the 95% "
             "interval over seeds (uniform: 33.3 at steps 1-10)\n\n" + "\n".join(gate) + "\n")

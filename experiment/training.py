@@ -24,15 +24,15 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-import distributed
+from experiment import distributed
 import experts
-import provenance
-from checkpoints import CheckpointError, Partial, load_checkpoint, save_checkpoint
-from data import normalized_dataset
+from experiment import provenance
+from experiment.checkpoints import CheckpointError, Partial, load_checkpoint, save_checkpoint
+from experiment.data import normalized_dataset
 from flow import sample_tau
 from moh import NonFiniteError
 from policy import MoHPolicy, PolicyConfig
-from rollout import NormalizedPolicy
+from experiment.rollout import NormalizedPolicy
 
 
 @dataclass

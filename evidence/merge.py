@@ -20,9 +20,9 @@ from __future__ import annotations
 
 import numpy as np
 
-import claims
-import provenance
-import report
+from evidence import claims
+from experiment import provenance
+from evidence import tables
 
 SUMMED = ("wall_seconds", "checkpoints_reused", "policies_trained")
 
@@ -98,8 +98,8 @@ def merge_scale(results: list[tuple[str, dict]]) -> dict:
     run had trained every (point, seed) cell: runs joined in the study's order, each point's gate
     summarised again over all its seeds, the paired comparisons made again; ValueError naming the
     field when two are not comparable or hold the same cell."""
-    import scale
-    import studies
+    from experiment import scale
+    from experiment import studies
 
     if len(results) < 2:
         raise ValueError("results: expected at least two files to merge")
@@ -137,7 +137,7 @@ def merge_study_seeds(results: list[tuple[str, dict]]) -> dict:
     """One --study result from (label, result) pairs on disjoint training seeds, as if one run had
     trained every seed: each study's runs joined and its paired comparisons made again over all
     the seeds (`studies.comparisons`), l1-error's per-seed errors joined in seed order."""
-    import studies
+    from experiment import studies
 
     seen = _seed_owners(results)
     (label0, base), seeds = results[0], sorted(seen)
@@ -217,17 +217,17 @@ def tasks_markdown(results: list[tuple[str, dict]]) -> str:
     """One success table, the default comparisons and the experts over several results.json files."""
     runs, tasks = merge_tasks(results)
     cfg = results[0][1]["config"]
-    fixed, dense = report.main_and_dense(runs, cfg["n_exec"])
+    fixed, dense = tables.main_and_dense(runs, cfg["n_exec"])
     expert = {t: v for _, res in results for t, v in res["expert_success"].items()}
     expert_out = {t: v for _, res in results for t, v in res.get("expert_out_of_steps", {}).items()}
     n, seeds = cfg["episodes_per_task"], cfg["seeds"]
     return (f"### Success rates ({n} episodes per task, training seeds {seeds}; fixed execution of {cfg['n_exec']})\n\n"
-            f"{report.success_table(fixed, tasks)}\n\n"
-            + (f"### Dynamic inference (MoH{{3..30}}, Algorithm 1)\n\n{report.success_table(dense, tasks)}\n\n"
+            f"{tables.success_table(fixed, tasks)}\n\n"
+            + (f"### Dynamic inference (MoH{{3..30}}, Algorithm 1)\n\n{tables.success_table(dense, tasks)}\n\n"
                if any(r["execution"] == "dynamic" for r in runs) else "")
             + f"### Paired differences of success (points, a − b, 95% interval; see paired.py)\n\n"
-            f"{report.comparison_table(claims.default_comparisons(runs, tasks, cfg['n_exec']), tasks)}\n\n"
-            f"### Scripted expert (the same episode seeds)\n\n{report.expert_table(expert, n, expert_out if set(expert_out) == set(tasks) else None)}\n")
+            f"{tables.comparison_table(claims.default_comparisons(runs, tasks, cfg['n_exec']), tasks)}\n\n"
+            f"### Scripted expert (the same episode seeds)\n\n{tables.expert_table(expert, n, expert_out if set(expert_out) == set(tasks) else None)}\n")
 
 
 if __name__ == "__main__":
@@ -242,7 +242,7 @@ if __name__ == "__main__":
         if args[0] == "seeds":
             out, files = args[1], args[2:]
             merged = merge_seeds([(f, provenance.load(f)) for f in files])
-            report.write_json(out, merged)
+            tables.write_json(out, merged)
             print(f"merged training seeds {merged['config']['seeds']} of {len(files)} files into {out}")
         else:
             print(tasks_markdown([(f, provenance.load(f, "runs")) for f in args[1:]]))

@@ -286,7 +286,7 @@ def fixed_runs(results: dict, name: str, study: str | None = None) -> list[dict]
 if __name__ == "__main__":
     import sys
 
-    import provenance
+    from experiment import provenance
 
     usage = ("usage: python paired.py RESULTS_A NAME_A RESULTS_B NAME_B  (two results.json files, possibly the same, "
              "evaluated on the same episodes, each FILE or FILE:STUDY for a study's runs; prints NAME_A - NAME_B per task)")

@@ -8,21 +8,17 @@ differences the decision reads (the best single horizon at the largest S against
 the differences between consecutive S, and H=10 - H=30 at each S; draws the curve with its
 intervals.
 
-    python benchmarks/learning_curve.py results/learning-curve/lc-*.json --figure docs/fig_learning_curve.png
+    python -m evidence.learning_curve results/learning-curve/lc-*.json --figure docs/fig_learning_curve.png
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import paired  # noqa: E402
-import provenance  # noqa: E402
+from evidence import paired
+from experiment import provenance
 
 HORIZONS = ("H=10", "H=20", "H=30")
 
@@ -150,7 +146,7 @@ def curve_data(files: list[str]) -> str:
 def figure(files: list[str], path: str) -> None:
     """Average success against training steps for each horizon: mean over seeds with a 95%
     t-interval over the seeds' averages, on an axis from 0 to 100 %."""
-    import figures
+    from evidence import figures
 
     steps, points, caption = curve_points(files)
     plt = figures.pyplot()

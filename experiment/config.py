@@ -14,10 +14,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import experts
-import studies
-import training
-from cli import check_at_least, flag, parser_for
-from data import REPRESENTATIONS
+from experiment import studies
+from experiment import training
+from experiment.cli import check_at_least, flag, parser_for
+from experiment.data import REPRESENTATIONS
 from moh import horizons_from_stride
 
 # The policies of the default run: (name, horizons), the paper's Fig. 1 and Table 1 settings.

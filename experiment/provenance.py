@@ -24,7 +24,7 @@ import json
 import subprocess
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent
+ROOT = Path(__file__).resolve().parents[1]
 
 # The modules whose code determines a run's numbers (a suite may add its own, `code_files`).
 CODE_FILES = ("moh.py", "flow.py", "consensus.py", "policy.py", "data.py", "training.py", "rollout.py",
@@ -255,7 +255,7 @@ if __name__ == "__main__":
         filled = backfill(load(sys.argv[2]), sys.argv[3])
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
-    from outputs import write_json
+    from experiment.output_files import write_json
 
     write_json(sys.argv[2], filled)
     print(f"{sys.argv[2]}: provenance of commit {sys.argv[3]} (fingerprint {filled['provenance']['fingerprint']})")

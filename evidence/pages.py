@@ -19,10 +19,10 @@ import stat
 import sys
 from pathlib import Path
 
-from outputs import deferred_signals
-from sections import FIGURES, SOURCES
+from experiment.output_files import deferred_signals
+from evidence.page_sources import FIGURES, SOURCES
 
-ROOT = Path(__file__).resolve().parent
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def check_pasteable(text: str, source: str) -> str:
@@ -108,7 +108,7 @@ def stale(root: str | Path = ROOT) -> list[str]:
         holders = documents_with(marker, root)
         text = make().strip() if holders else ""
         out += [f"{page.relative_to(root)}: {marker}" for page in holders if section(page.read_text(), marker) != text]
-    import figures
+    from evidence import figures
 
     out += [f"{name}: figure" for name, make in FIGURES.items() if figures.plotted_data(Path(root) / name) != make()]
     return out
@@ -127,7 +127,7 @@ if __name__ == "__main__":
                 text = check_pasteable(SOURCES[marker](), marker) if pages else ""
                 write_pages({p: replaced(p.read_text(), marker, text, str(p)) for p in pages})
                 print(f"{marker}: {', '.join(str(p.relative_to(ROOT)) for p in pages) or 'on no page'}")
-            import figures
+            from evidence import figures
 
             for name, make in FIGURES.items():  # a figure whose numbers changed, redrawn from the committed results
                 redraw = figures.plotted_data(ROOT / name) != make()

@@ -2,24 +2,22 @@
 from the committed results in results/ (the decisive batches merged over their seeds, the studies,
 the mazes, what each batch cost, the benchmarks' own tables).
 
-Reading order: after `ledger.py` and `claims.py`, whose merges and tables these call; `pages.py`
+Reading order: after `merge.py` and `claims.py`, whose merges and tables these call; `pages.py`
 pastes what they return between the pages' markers (SOURCES) and redraws the figures (FIGURES).
 Each builder reads only results/, so a fresh clone remakes every page in seconds.
 """
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def learning_curve(path: Path | None = None, table: bool = True) -> str:
-    """benchmarks/learning_curve.py on results/learning-curve/: its tables, or (table=False) the
+    """evidence/learning_curve.py on results/learning-curve/: its tables, or (table=False) the
     numbers its figure plots, drawn to `path` when one is given."""
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    import learning_curve
+    from evidence import learning_curve
 
     files = sorted((str(p) for p in (ROOT / "results/learning-curve").glob("lc-*.json")),
                    key=lambda f: int(f.rsplit("-", 1)[1].split(".")[0]))
@@ -35,15 +33,15 @@ def _batch_files(folder: str) -> list[Path]:
 
 def _merged_batches(folder: str, kind: str) -> dict | None:
     """The batches in `folder` (sS1-S2.json, of `kind` "runs" or "studies"), merged over their
-    training seeds as `python ledger.py seeds` merges them; None when the folder holds none."""
-    import ledger
-    import provenance
+    training seeds as `python merge.py seeds` merges them; None when the folder holds none."""
+    from evidence import merge
+    from experiment import provenance
 
     files = _batch_files(folder)
     if not files:
         return None
     results = [(str(f.relative_to(ROOT)), provenance.load(f, kind)) for f in files]
-    return results[0][1] if len(results) == 1 else ledger.merge_seeds(results)
+    return results[0][1] if len(results) == 1 else merge.merge_seeds(results)
 
 
 def _decisive_merged() -> dict:
@@ -63,7 +61,7 @@ def _study_folders() -> list[str]:
 def _decisive_studies_merged(runs: dict) -> list[dict]:
     """Each folder of study batches, merged over its seeds and read only if comparable with the
     merged default `runs`; [] before any study batch."""
-    import provenance
+    from experiment import provenance
 
     groups = []
     for folder in _study_folders():
@@ -77,13 +75,13 @@ def _decisive_studies_merged(runs: dict) -> list[dict]:
 def decisive(part: str):
     """The merged decisive runs' Claims table ("claims") or the run's tables."""
     def make() -> str:
-        import claims
-        import report
+        from evidence import claims
+        from evidence import tables
 
         merged = _decisive_merged()
         if part == "claims":
             return claims.claims_markdown(merged, _decisive_studies_merged(merged))
-        return report.default_run_markdown(merged)
+        return tables.default_run_markdown(merged)
     return make
 
 
@@ -91,7 +89,7 @@ def decisive_gate() -> str:
     """What the learned gate does in the decisive runs: each MoH policy's mean weight per horizon
     (%) over the first GATE_STEPS steps of every chunk its fixed-execution evaluation predicted, for
     the run's first training seed (a run keeps the gate weights of its first seed only)."""
-    from rollout import GATE_STEPS
+    from experiment.rollout import GATE_STEPS
 
     merged = _decisive_merged()
     tasks, seed, out = merged["tasks"], merged["config"]["seeds"][0], []
@@ -108,7 +106,7 @@ def decisive_gate() -> str:
 
 def decisive_studies() -> str:
     """The study batches' tables, each study folder merged over its seeds (`_study_folders`)."""
-    import studies
+    from experiment import studies
 
     groups = _decisive_studies_merged(_decisive_merged())
     if not groups:
@@ -122,7 +120,7 @@ MAZES = "results/decisive/mazes"  # one folder per maze (Medium/, Large/), each 
 def _decisive_mazes() -> dict[str, dict]:
     """maze -> its batches merged over their training seeds, for each maze folder that holds one;
     Medium and Large first (`claims.MAZE_TASKS`: the shorter maze first), then any other by name."""
-    import claims
+    from evidence import claims
 
     order = list(claims.MAZE_TASKS.values())
     folders = sorted((p for p in (ROOT / MAZES).glob("*") if p.is_dir()),
@@ -134,8 +132,8 @@ def _decisive_mazes() -> dict[str, dict]:
 def maze_claims() -> str:
     """PointMaze's Claims table (`claims.maze_claims_markdown`) on Medium and Large joined, once both
     hold their planned training seeds (on the decisive episodes; `claims.PLANNED_SEEDS`)."""
-    import claims
-    import ledger
+    from evidence import claims
+    from evidence import merge
 
     mazes, want, plan = _decisive_mazes(), list(claims.MAZE_TASKS.values()), claims.PLANNED_SEEDS["mazes"]
     missing = []
@@ -148,35 +146,35 @@ def maze_claims() -> str:
             missing.append(f"{MAZES}/{m}/ (training seeds {claims.seed_list(cfg['seeds'])} of {claims.seed_list(plan)})")
     if missing:
         return claims.maze_claims_markdown(None, missing)
-    runs, tasks = ledger.merge_tasks([(m, mazes[m]) for m in want])
+    runs, tasks = merge.merge_tasks([(m, mazes[m]) for m in want])
     return claims.maze_claims_markdown({"runs": runs, "tasks": tasks, "config": mazes[want[0]]["config"]})
 
 
 def maze_tables() -> str:
     """The mazes' tables: joined over the mazes once they hold the same training seeds, each maze's
     own before that (one maze in, or a maze whose batches are still landing)."""
-    import claims
-    import ledger
-    import report
+    from evidence import claims
+    from evidence import merge
+    from evidence import tables
 
     mazes = _decisive_mazes()
     if not mazes:
         return "| maze | batches |\n| --- | --- |\n" + "".join(f"| {m} | none yet |\n" for m in ("Medium", "Large"))
     if len(mazes) == 1:
-        return report.default_run_markdown(next(iter(mazes.values())))
+        return tables.default_run_markdown(next(iter(mazes.values())))
     seeds = {m: res["config"]["seeds"] for m, res in mazes.items()}
     if len({tuple(s) for s in seeds.values()}) > 1:  # a paired table over mazes needs one set of seeds
         held = ", ".join(f"{m} {claims.seed_list(s)}" for m, s in seeds.items())
         return (f"Each maze's own tables until they hold the same training seeds (now {held}):\n\n"
-                + "\n\n".join(f"**PointMaze {m}**\n\n" + report.default_run_markdown(res).strip()
+                + "\n\n".join(f"**PointMaze {m}**\n\n" + tables.default_run_markdown(res).strip()
                               for m, res in mazes.items()) + "\n")
-    return ledger.tasks_markdown(list(mazes.items()))
+    return merge.tasks_markdown(list(mazes.items()))
 
 
 def decisive_costs() -> str:
     """What each committed decisive batch cost, read from its own wall and phase seconds: one row
     per batch file, the default runs first, then the study batches."""
-    import provenance
+    from experiment import provenance
 
     def seconds(s: float) -> str:
         return f"{s:,.0f} s ({s / 60:,.0f} min)"
@@ -226,7 +224,7 @@ def study_trains(cfg: dict) -> tuple[int, int]:
     """How many policies a seed a study batch trains itself (those its studies need that are not
     default policies of flow), and how many default ones it needs besides (from the default
     batch's checkpoints where they were on disk, else trained inside its wall time too)."""
-    import studies
+    from experiment import studies
 
     needed = {(name, objective) for study in cfg["study"] for name, objective in studies.needs(study, cfg.get("scale_points") or ())}
     own = {name for name, objective in needed if objective is not None or name not in cfg["policies"]}
@@ -236,9 +234,9 @@ def study_trains(cfg: dict) -> tuple[int, int]:
 def claims_figure(path: Path | None = None) -> str:
     """The Claims rows of the merged decisive runs as figures.claims_data gives them; drawn to
     `path` when one is given."""
-    import claims
-    import figures
-    import paired
+    from evidence import claims
+    from evidence import figures
+    from evidence import paired
 
     merged = _decisive_merged()
     rows, cfg = claims.default_claims(merged), merged["config"]
@@ -266,13 +264,13 @@ def default_output() -> str:
 
 def scale_winners() -> str:
     """Does the best single horizon move with scale? Per point, the best against the worst on
-    `reach` and `push-park`, from results/decisive/studies-scale/ merged (`scale_reading.scale_winners`)."""
-    import scale_reading
+    `reach` and `push-park`, from results/decisive/studies-scale/ merged (`scale_winners.scale_winners`)."""
+    from evidence import scale_winners
 
     merged = _merged_batches("results/decisive/studies-scale", "studies")
     if merged is None:
         raise ValueError("results/decisive/studies-scale/: holds no batch yet")
-    return scale_reading.scale_winners_markdown(merged["studies"]["scale"]["runs"])
+    return scale_winners.scale_winners_markdown(merged["studies"]["scale"]["runs"])
 
 
 def committed(name: str):
@@ -302,7 +300,7 @@ SOURCES = {
 
 def scale_figure(path: Path | None = None) -> str:
     """C9's figure from results/decisive/studies-scale/, merged: the numbers it plots ("" before a batch)."""
-    import scale
+    from experiment import scale
 
     merged = _merged_batches("results/decisive/studies-scale", "studies")
     return "" if merged is None else scale.scale_figure(merged["studies"]["scale"]["runs"], merged["tasks"], path)

@@ -1,6 +1,6 @@
 """The figures of a run and of the studies, each with its uncertainty, and the rollout GIF.
 
-Reading order: plumbing, with `report.py`; nothing here is the method. Every plot of a success
+Reading order: plumbing, with `tables.py`; nothing here is the method. Every plot of a success
 rate draws its 95% interval (over the training seeds with several, Wilson's over the episodes
 with one) and says in its title which policy, seeds and episodes it shows; success axes run from
 0 to 100 % unless said otherwise, so that a difference smaller than its interval does not look
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from outputs import atomic_write
+from experiment.output_files import atomic_write
 
 
 def pyplot():
@@ -49,8 +49,8 @@ def success_interval(runs: list[dict], task: str) -> tuple[float, float, float]:
     """(mean, low, high) in % of the success on `task` ("average": over the tasks) of `runs` (one
     per seed): a 95% t-interval over the seeds with several, Wilson's over the episodes with one
     (the average's episodes pooled over the tasks, as the success table does)."""
-    import paired
-    from report import wilson
+    from evidence import paired
+    from evidence.tables import wilson
 
     vals = np.array([100 * (r["avg_success"] if task == "average" else r["success"][task]) for r in runs])
     if len(vals) > 1:
@@ -99,12 +99,12 @@ def dynamic_figure(runs: list[dict], path) -> None:
     """Average success against throughput: dynamic inference at each r, and fixed prefixes, with
     95% intervals on success; the axis spans at least 40 points, so that differences smaller than
     the intervals stay small."""
-    import report
+    from evidence import tables
 
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(4.8, 3.4))
     lows, highs = [], []
-    for (name, execution, r, n_exec), group in report._groups(runs).items():
+    for (name, execution, r, n_exec), group in tables._groups(runs).items():
         if execution == "dynamic" or (execution == "fixed" and "3..30" in name):
             x = np.mean([g["throughput"] for g in group])
             m, lo, hi = success_interval(group, "average")

@@ -9,8 +9,8 @@ Reads results only; nothing here trains or evaluates, so it is not part of the c
 
 from __future__ import annotations
 
-import paired
-from claims import C9_POINTS, _pts
+from evidence import paired
+from evidence.claims import C9_POINTS, _pts
 
 
 def scale_winners(runs: list[dict], tasks=("reach", "push-park")) -> list[dict]:
