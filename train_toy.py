@@ -15,6 +15,7 @@ Inference"):
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import sys
@@ -22,16 +23,13 @@ import time
 
 import torch
 
-from evidence import claims
-from experiment import distributed
 import experts
-from evidence import figures
-from experiment import provenance
-from evidence import tables
-from experiment import studies
+from evidence import claims, figures, study_tables, tables
+from experiment import distributed, output_files, provenance, studies
 from experiment.checkpoints import CheckpointError
-from experiment.config import MATCHED_EXEC, POLICIES, PRESETS, QUICK, SINGLES, SPECS, Config  # noqa: F401 (train_toy's API)
+from experiment.config import Config
 from experiment.config import parse_config as _parse_config
+from experiment.registry import DENSE, MATCHED_EXEC, POLICIES, SINGLES, SPECS, dynamic_label, fixed_label
 from experiment.rollout import evaluate, record_episode, run_record
 from experiment.training import Log, Trainer, checkpoint_path
 
@@ -69,7 +67,7 @@ def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
         world = distributed.init_from_env()  # this process's place under torchrun (a world of one otherwise)
         world.shard(cfg.batch_size)  # the global batch must split evenly over the ranks
         if world.main:  # the run owns its folders while it runs; then the temporaries a killed write left go
-            tables.prepare_output(cfg.out, cfg.ckpt_dir, locks=locks)
+            output_files.prepare_output(cfg.out, cfg.ckpt_dir, locks=locks)
     except ValueError as e:
         for lock in locks:
             lock.release()
@@ -86,7 +84,7 @@ def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
 
 def _run(cfg: Config, world: distributed.World, suite, identity: dict) -> dict:
     torch.set_num_threads(cfg.threads)
-    t_start, log, phases = time.perf_counter(), Log(world.main), tables.Phases()
+    t_start, log, phases = time.perf_counter(), Log(world.main), Phases()
     if world.main:
         print("config " + json.dumps(dataclasses.asdict(cfg)), flush=True)
     log("dist", world_size=world.size, rank=world.rank, balance_stats=cfg.balance_stats,
@@ -104,8 +102,7 @@ def _run(cfg: Config, world: distributed.World, suite, identity: dict) -> dict:
     log("data", seed=cfg.seeds[0], samples=len(first.obs), chunk=H_data, fill="last-action",
         elapsed_s=phases.seconds["demonstrations"])
     if cfg.study:
-        return studies.run(cfg, tasks, list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task)),
-                           trainer, t_start, identity)
+        return _run_studies(cfg, tasks, trainer, t_start, identity)
     with phases("expert"):
         outcomes = {t: suite.expert_outcomes(t, cfg.episodes_per_task, cfg.eval_seed) for t in tasks}
     expert, expert_out = {t: o[0] for t, o in outcomes.items()}, {t: o[1] for t, o in outcomes.items()}
@@ -119,10 +116,10 @@ def _run(cfg: Config, world: distributed.World, suite, identity: dict) -> dict:
     # fixed execution of --n-exec first, then (for the dense MoH) dynamic inference at each r and
     # fixed execution of about dynamic inference's throughput (C4b)
     order = [(name, seed, None, cfg.n_exec) for name, seed in names]
-    order += [(studies.DENSE, seed, r, cfg.dynamic_n) for seed in cfg.seeds for r in cfg.dynamic_r
-              if studies.DENSE in cfg.policies]
-    order += [(studies.DENSE, seed, None, MATCHED_EXEC) for seed in cfg.seeds
-              if studies.DENSE in cfg.policies and MATCHED_EXEC != cfg.n_exec]
+    order += [(DENSE, seed, r, cfg.dynamic_n) for seed in cfg.seeds for r in cfg.dynamic_r
+              if DENSE in cfg.policies]
+    order += [(DENSE, seed, None, MATCHED_EXEC) for seed in cfg.seeds
+              if DENSE in cfg.policies and MATCHED_EXEC != cfg.n_exec]
     after = {key: [] for key in names}
     for name, seed, r, n_exec in order if world.main else []:
         after[name, seed] += [(evaluate_task, (name, seed, r, n_exec, t)) for t in tasks]
@@ -138,8 +135,8 @@ def _run(cfg: Config, world: distributed.World, suite, identity: dict) -> dict:
     for name, seed, r, n_exec in order:
         results = {t: done[name, seed, r, n_exec, t][0] for t in tasks}  # each follow-up gave (Rollouts, seconds)
         el = sum(done[name, seed, r, n_exec, t][1] for t in tasks)
-        label = name if (r, n_exec) == (None, cfg.n_exec) else f"{name} fixed {n_exec}" if r is None \
-            else f"{name} dynamic r={r}"
+        label = name if (r, n_exec) == (None, cfg.n_exec) else fixed_label(name, n_exec) if r is None \
+            else dynamic_label(name, r)
         record = run_record(label, cfg.objective, SPECS[name]["horizons"], "fixed" if r is None else "dynamic",
                             n_exec, r, seed, results)
         runs.append(record)
@@ -149,7 +146,7 @@ def _run(cfg: Config, world: distributed.World, suite, identity: dict) -> dict:
         log("eval", run=record["name"], seed=seed, avg_success=record["avg_success"],
             throughput=record["throughput"], eval_s=el)
 
-    film_of = next(n for n in [studies.DENSE, *cfg.policies] if n in cfg.policies)  # the rollout GIF's policy
+    film_of = next(n for n in [DENSE, *cfg.policies] if n in cfg.policies)  # the rollout GIF's policy
     with phases("film"):
         film_policy = trainer.normalized(film_of, cfg.seeds[0])
         films = {t: record_episode(film_policy, t, cfg.eval_seed, cfg.n_exec, cfg.seeds[0], cfg.film_every, suite.make)
@@ -161,15 +158,75 @@ def _run(cfg: Config, world: distributed.World, suite, identity: dict) -> dict:
               "tasks": tasks, "expert_success": expert, "expert_out_of_steps": expert_out, "runs": runs,
               "comparisons": claims.default_comparisons(runs, tasks, cfg.n_exec), "gate_weights": alphas,
               "checkpoints_reused": n_cached, "policies_trained": len(names) - n_cached}
-    with tables.ResultSet(cfg.out) as files:
+    with output_files.ResultSet(cfg.out) as files:
         with phases("film"):
             figures.rollout_gif(films, f"{film_of}, seed {cfg.seeds[0]}, episode {cfg.eval_seed}",
                                files.path("rollouts.gif"))
-        md = tables.write_default_run(result, files, phases, t_start, suite)
+        md = write_default_run(result, files, phases, t_start, suite)
     print("\n" + md, flush=True)
     log("done", out=cfg.out, wall_s=time.perf_counter() - t_start)
     distributed.close(world)
     return result
+
+
+# ---------------------------------------------------------------------------------------
+# The report: one set of files, replaced together
+# ---------------------------------------------------------------------------------------
+
+
+def _run_studies(cfg: Config, tasks: list[str], trainer: Trainer, t_start: float, identity: dict) -> dict:
+    """`--study`: the studies' records (experiment/studies.py) with their comparisons
+    (evidence/study_tables.py), written as results.md and results.json (under "studies")."""
+    eval_seeds = list(range(cfg.eval_seed, cfg.eval_seed + cfg.episodes_per_task))
+    with output_files.ResultSet(cfg.out) as files:  # every file of the set replaced together at the end
+        records = studies.run(cfg, tasks, eval_seeds, trainer, files.path, figures)
+        records = {name: study_tables.complete(name, rec, tasks) for name, rec in records.items()}
+        result = {"config": dataclasses.asdict(cfg), **identity, "tasks": tasks,
+                  "wall_seconds": time.perf_counter() - t_start, "studies": records}
+        md = study_tables.markdown(result)
+        print("\n" + md, flush=True)
+        output_files.write_text(files.path("results.md"), md)
+        output_files.write_json(files.path("results.json"), result)
+    trainer.log("done", out=cfg.out, wall_s=result["wall_seconds"])
+    return result
+
+
+def write_default_run(result: dict, files: output_files.ResultSet, phases: "Phases", t_start: float, suite=None) -> str:
+    """The default run's figures, results.md and results.json into `files`; returns results.md.
+    `suite` draws the tasks' figure (the toy's by default)."""
+    runs, tasks, dense, cfg = result["runs"], result["tasks"], DENSE, result["config"]
+    fixed, dense_runs = tables.main_and_dense(runs, cfg["n_exec"])
+    with phases("figures"):
+        figures.horizon_figure(fixed, tasks, files.path("fig_horizons.png"))
+        if any(r["execution"] == "dynamic" for r in runs):
+            figures.dynamic_figure(dense_runs, files.path("fig_dynamic.png"))
+        if dense in result["gate_weights"]:
+            horizons = next(r["horizons"] for r in runs if r["name"] == dense)
+            figures.gate_figure(result["gate_weights"][dense], horizons, files.path("fig_gate_weights.png"),
+                                f"{dense}, training seed {cfg['seeds'][0]}, {cfg['episodes_per_task']} episodes per task")
+        figures.tasks_figure(files.path("fig_tasks.png"), suite)
+    result.update(wall_seconds=time.perf_counter() - t_start, phase_seconds=phases.seconds)
+    md = tables.default_run_markdown(result)
+    output_files.write_text(files.path("results.md"), md)
+    if claims.decidable(result):
+        output_files.write_text(files.path("claims.md"), claims.claims_markdown(result))
+    output_files.write_json(files.path("results.json"), result)
+    return md
+
+
+class Phases:
+    """Wall-clock seconds by phase of a run: `with phases("training"): ...`."""
+
+    def __init__(self):
+        self.seconds: dict[str, float] = {}
+
+    @contextlib.contextmanager
+    def __call__(self, name: str):
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - t0
 
 
 if __name__ == "__main__":

@@ -17,8 +17,11 @@ import numpy as np
 
 from evidence import paired
 from experiment import provenance
+from experiment.registry import (ABLATIONS, ATE_POLICIES, DENSE, H10, H20, H30, MATCHED, MOH3, REGRESSION_POLICIES,
+                                 SCALE_SINGLES, TWICE_SEEDS, at_point, ate_label, regression_label)
 
-DENSE, BASELINE, MATCHED = "MoH{3..30}", "H=30", "MoH{3..30} fixed 10"
+BASELINE = H30
+ATE_BASELINE = ATE_POLICIES[0][1]  # "baseline H=30": the temporal-ensemble study's label of H=30
 
 # (id, claim, a, b, task, claimed sign of a - b, kind of claim, the paper's number). C1-C4 come from
 # the default run (train_toy.py); C5-C8 from `--study` results. The paper's numbers: Table
@@ -26,13 +29,13 @@ DENSE, BASELINE, MATCHED = "MoH{3..30}", "H=30", "MoH{3..30} fixed 10"
 # Inference" (its baseline is the single-horizon pi0.5 at H_max = 30), Table ablation_fusion,
 # Table temporal_ensemble, Table l1_error.
 DEFAULT_CLAIMS = [
-    ("C1a", "short horizon wins on the shortest task", "H=10", "H=30", "reach", +1, "superior",
+    ("C1a", "short horizon wins on the shortest task", H10, H30, "reach", +1, "superior",
      "Spatial: H=10 − H=30 = +0.2"),
-    ("C1b", "long horizon wins on the longest task", "H=30", "H=10", "push-park", +1, "superior",
+    ("C1b", "long horizon wins on the longest task", H30, H10, "push-park", +1, "superior",
      "Long: H=30 − H=10 = +3.0"),
-    ("C2", "MoH{10,20,30} beats every single horizon (the best one shown)", "MoH{10,20,30}", "best single",
+    ("C2", "MoH{10,20,30} beats every single horizon (the best one shown)", MOH3, "best single",
      "average", +1, "superior", "98.3 − 97.7 (H=30) = +0.6"),
-    ("C3", "dense MoH{3..30} beats MoH{10,20,30}", DENSE, "MoH{10,20,30}", "average", +1, "superior",
+    ("C3", "dense MoH{3..30} beats MoH{10,20,30}", DENSE, MOH3, "average", +1, "superior",
      "d=3 99.0 − d=10 98.3 = +0.7"),
     ("C4", "dynamic inference (largest r) is not below the single-horizon baseline", "dynamic", BASELINE,
      "average", +1, "non-inferior", "2.5× throughput, still above the baseline"),
@@ -48,10 +51,10 @@ STUDY_CLAIMS = [
     ("C9", "(ours) at every scale point MoH{10,20,30} is at least level with that point's best single horizon",
      "scale", "not in the paper: its policies are one scale"),
 ]
-# C5's order, read pair by pair (the rows of studies.ABLATIONS), then identical ≈ baseline.
-C5_ORDER = ["+MoH (full)", "+MoH without L_bal", "+MoH, average fusion", "+loss reweighting, no MoH",
-            "+MoH, 10 identical horizons (all 30)"]
-C5_LEVEL = ("+MoH, 10 identical horizons (all 30)", "baseline H=30")
+# C5's order, read pair by pair (the rows of registry.ABLATIONS from the full MoH down), then
+# identical ≈ baseline.
+C5_ORDER = [label for label, _ in ABLATIONS[:0:-1]]
+C5_LEVEL = (ABLATIONS[1][0], ABLATIONS[0][0])
 # The decisive runs' planned training seeds by claim (docs/decisions.md, "The decisive runs"), on
 # their episodes (from seed DECISIVE_EVAL_SEED). Their batches land over several sittings; until a
 # row's planned seeds are all in (C9: at each of C9_POINTS, the first three at W=128),
@@ -60,7 +63,7 @@ C5_LEVEL = ("+MoH, 10 identical horizons (all 30)", "baseline H=30")
 DECISIVE_EVAL_SEED = 300_000
 PLANNED_SEEDS = {"C5": (2, 3, 4, 5, 6), "C6": (2, 3, 4, 5, 6), "C7": (2, 3, 4, 5, 6), "C8": (2, 3, 4, 5, 6),
                  "C9": (0, 1, 2, 3, 4), "mazes": (0, 1, 2, 3, 4)}
-# C9's points planned on the first scale.TWICE_SEEDS (three) of its seeds, as twice the steps is:
+# C9's points planned on the first TWICE_SEEDS (three) of its seeds, as twice the steps is:
 # W=128, since 2026-12-19 (for cost, before any W=128 result; docs/decisions.md, "C9 in batches")
 C9_THREE_SEED_POINTS = ("W=128",)
 # The points C9 is read on: the issue's widths and its third of the compute. Twice the steps is the
@@ -78,8 +81,8 @@ def default_comparisons(runs: list[dict], tasks: list[str], n_exec: int) -> list
     singles = [n for n in fixed if len(next(r for r in runs if r["name"] == n)["horizons"]) == 1]
     mixtures = [n for n in fixed if n not in singles]
     out = [c for m in mixtures for s in singles for c in paired.compare(runs, m, s, tasks)]
-    if {DENSE, "MoH{10,20,30}"} <= set(mixtures):
-        out += paired.compare(runs, DENSE, "MoH{10,20,30}", tasks)
+    if {DENSE, MOH3} <= set(mixtures):
+        out += paired.compare(runs, DENSE, MOH3, tasks)
     if len(singles) > 1:
         out += paired.best_against_worst(runs, singles, tasks)
     names = {r["name"] for r in runs}
@@ -88,7 +91,7 @@ def default_comparisons(runs: list[dict], tasks: list[str], n_exec: int) -> list
     return out
 
 
-NEEDED = ("H=10", "H=20", "H=30", "MoH{10,20,30}", DENSE, MATCHED)
+NEEDED = (H10, H20, H30, MOH3, DENSE, MATCHED)
 
 
 def missing_for_claims(result: dict) -> list[str]:
@@ -211,12 +214,12 @@ def study_claims(studies: dict, seeds=(), plan: dict | None = None) -> dict[str,
                           _sized(runs, [(c, v) for (c, _), v in zip(parts, verdicts)]))
     if "ate" in studies:
         runs = studies["ate"]["runs"]
-        (c,) = paired.compare(runs, "baseline H=30 + ATE", "baseline H=30", list(runs[0]["outcomes"]), only=["push-park"])
+        (c,) = paired.compare(runs, ate_label(ATE_BASELINE), ATE_BASELINE, list(runs[0]["outcomes"]), only=["push-park"])
         v = paired.verdict(c["ci95"], -1)
         rows["C6"] = _row([(f"H=30 + ATE − H=30 on push-park: {_pts(c)}", v)], _sized(runs, [(c, v)], "push-park"))
     if "l1-error" in studies:
         err = {(r["name"], r["split"]): np.mean(list(r["l1_cm"].values()), axis=0) for r in studies["l1-error"]["rows"]}
-        d = err["H=30", "held-out"] - err["H=10", "held-out"]  # cm, one per training seed
+        d = err[H30, "held-out"] - err[H10, "held-out"]  # cm, one per training seed
         half = paired.half_width_over_seeds(d)
         half = np.inf if half is None else half
         ci = (d.mean() - half, d.mean() + half)
@@ -225,8 +228,8 @@ def study_claims(studies: dict, seeds=(), plan: dict | None = None) -> dict[str,
     if "regression" in studies:
         runs = studies["regression"]["runs"]
         tasks = list(runs[0]["outcomes"])
-        parts = [paired.compare(runs, "pi_reg MoH{3..30}", b, tasks, only=["average"])[0]
-                 for b in ("pi_reg H=10", "pi_reg H=30")]
+        parts = [paired.compare(runs, regression_label(DENSE), regression_label(b), tasks, only=["average"])[0]
+                 for b in REGRESSION_POLICIES if b != DENSE]
         verdicts = [paired.verdict(c["ci95"], +1) for c in parts]
         rows["C8"] = _row([(f"{c['a']} − {c['b']}: {_pts(c)}", v) for c, v in zip(parts, verdicts)],
                           _sized(runs, list(zip(parts, verdicts))))
@@ -242,19 +245,18 @@ def _scale_claim(runs: list[dict], points: list[str], seeds=None) -> dict:
     """C9: at each of C9_POINTS, MoH{10,20,30} - that point's best single horizon, non-inferior
     within delta; interim until every one holds `seeds` (on the decisive plan, the first three at
     W=128: C9_THREE_SEED_POINTS)."""
-    from experiment import scale  # here, not at the top: scale imports this module
 
     tasks, parts = list(runs[0]["outcomes"]), []
     plan, seeds = seeds is not None, sorted(seeds if seeds is not None else {r["seed"] for r in runs})
     seeds_at = {p: sorted({r["seed"] for r in runs if r["point"] == p}) for p in C9_POINTS}
-    planned = {p: seeds[:scale.TWICE_SEEDS] if plan and p in C9_THREE_SEED_POINTS else seeds for p in C9_POINTS}
+    planned = {p: seeds[:TWICE_SEEDS] if plan and p in C9_THREE_SEED_POINTS else seeds for p in C9_POINTS}
     complete = [p for p in planned if set(planned[p]) <= set(seeds_at[p])]
     done = len(complete) == len(planned)
     for point in (p for p in points if p in C9_POINTS and seeds_at[p]):
-        best = f"{best_single_at(runs, point)} at {point}"
-        (c,) = paired.compare(runs, f"MoH{{10,20,30}} at {point}", best, tasks, only=["average"])
+        best = best_single_at(runs, point)
+        (c,) = paired.compare(runs, at_point(MOH3, point), at_point(best, point), tasks, only=["average"])
         which = "" if done else f" (seed{'s' * (len(seeds_at[point]) > 1)} {seed_list(seeds_at[point])})"
-        parts.append((c, f"{point}{which}: − {c['b'].split(' at ')[0]} {_pts(c)}",
+        parts.append((c, f"{point}{which}: − {best} {_pts(c)}",
                       paired.verdict(c["ci95"], +1, "non-inferior")))
     row = _row([(text, v) for _, text, v in parts], _sized(runs, [(c, v) for c, _, v in parts]) if done else "—")
     if done:
@@ -275,8 +277,8 @@ def seed_list(seeds) -> str:
 def best_single_at(runs: list[dict], point: str) -> str:
     """The single horizon with the highest mean average success at a scale point (picked after the
     fact, so the winner's curse favours it against MoH)."""
-    singles = sorted({r["name"].split(" at ")[0] for r in runs if r["point"] == point and len(r["horizons"]) == 1})
-    return max(singles, key=lambda h: np.mean([r["avg_success"] for r in runs if r["name"] == f"{h} at {point}"]))
+    singles = [h for h in SCALE_SINGLES if any(r["name"] == at_point(h, point) for r in runs)]
+    return max(singles, key=lambda h: np.mean([r["avg_success"] for r in runs if r["name"] == at_point(h, point)]))
 
 
 def _header() -> list[str]:

@@ -13,7 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
+from evidence import paired, tables
 from experiment.output_files import atomic_write
+from experiment.registry import DENSE, SCALE_MOH, SCALE_SINGLES, SPECS, at_point
 
 
 def pyplot():
@@ -49,15 +51,13 @@ def success_interval(runs: list[dict], task: str) -> tuple[float, float, float]:
     """(mean, low, high) in % of the success on `task` ("average": over the tasks) of `runs` (one
     per seed): a 95% t-interval over the seeds with several, Wilson's over the episodes with one
     (the average's episodes pooled over the tasks, as the success table does)."""
-    from evidence import paired
-    from evidence.tables import wilson
 
     vals = np.array([100 * (r["avg_success"] if task == "average" else r["success"][task]) for r in runs])
     if len(vals) > 1:
         half = paired.half_width_over_seeds(vals)
         return vals.mean(), vals.mean() - half, vals.mean() + half
     n = runs[0]["episodes_per_task"] * (len(runs[0]["success"]) if task == "average" else 1)
-    lo, hi = wilson(round(vals[0] / 100 * n), n)
+    lo, hi = paired.wilson(round(vals[0] / 100 * n), n)
     return vals[0], 100 * lo, 100 * hi
 
 
@@ -99,13 +99,11 @@ def dynamic_figure(runs: list[dict], path) -> None:
     """Average success against throughput: dynamic inference at each r, and fixed prefixes, with
     95% intervals on success; the axis spans at least 40 points, so that differences smaller than
     the intervals stay small."""
-    from evidence import tables
-
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(4.8, 3.4))
     lows, highs = [], []
     for (name, execution, r, n_exec), group in tables._groups(runs).items():
-        if execution == "dynamic" or (execution == "fixed" and "3..30" in name):
+        if execution == "dynamic" or (execution == "fixed" and group[0]["horizons"] == list(SPECS[DENSE]["horizons"])):
             x = np.mean([g["throughput"] for g in group])
             m, lo, hi = success_interval(group, "average")
             dyn = execution == "dynamic"
@@ -121,7 +119,7 @@ def dynamic_figure(runs: list[dict], path) -> None:
     ax.set_xlabel("throughput (actions executed per chunk)")
     ax.set_ylabel("average success, %")
     seeds, spread = _caption(runs)
-    ax.set_title(f"MoH{{3..30}}: dynamic inference (blue) and fixed prefixes (orange)\n{seeds}, "
+    ax.set_title(f"{DENSE}: dynamic inference (blue) and fixed prefixes (orange)\n{seeds}, "
                  f"{runs[0]['episodes_per_task']} episodes per task; bars: {spread}", fontsize=8)
     save_figure(fig, path)
 
@@ -258,3 +256,48 @@ def rollout_gif(films: dict[str, tuple[list[np.ndarray], bool]], title: str, pat
         movie.append(canvas)
     atomic_write(path, lambda tmp: movie[0].save(tmp, format="GIF", save_all=True, append_images=movie[1:],
                                                  duration=round(1000 / fps), loop=0))
+
+
+def scale_figure(runs: list[dict], tasks: list[str], path=None) -> str:
+    """One column per scale point: success against the single horizon with 95% intervals over the
+    seeds, MoH {10, 20, 30} as a line with its band; rows: reach, push-park and the average. Drawn
+    to `path` when one is given; returns the numbers it plots (kept in the PNG, `save_figure`)."""
+    points = list(dict.fromkeys(r["point"] for r in runs))
+    rows = [t for t in ("reach", "push-park") if t in tasks] + ["average"]
+
+    def stats(name, task):
+        v = np.array([100 * (r["avg_success"] if task == "average" else r["success"][task]) for r in runs
+                      if r["name"] == name])
+        half = paired.half_width_over_seeds(v)
+        return v.mean(), 0.0 if half is None else half, len(v)
+
+    data = "\n".join(f"{p} | {b} | {t} | " + "{:.1f} ± {:.1f} ({})".format(*stats(at_point(b, p), t))
+                     for p in points for t in rows for b in (*SCALE_SINGLES, SCALE_MOH))
+    if path is None:
+        return data
+    plt = pyplot()
+    fig, axes = plt.subplots(len(rows), len(points), figsize=(2.4 * len(points), 2.2 * len(rows)), sharey=True,
+                             squeeze=False)
+
+    for i, task in enumerate(rows):
+        for j, point in enumerate(points):
+            ax = axes[i, j]
+            hs = [SPECS[h]["horizons"][0] for h in SCALE_SINGLES]
+            m, h, n = zip(*(stats(at_point(s, point), task) for s in SCALE_SINGLES))
+            ax.errorbar(hs, m, yerr=h, marker="o", color="black", capsize=3, label="single horizon")
+            mm, mh, _ = stats(at_point(SCALE_MOH, point), task)
+            ax.axhline(mm, color="C0", label=SCALE_MOH)
+            ax.axhspan(mm - mh, mm + mh, color="C0", alpha=0.15)
+            ax.set_ylim(0, 100)
+            ax.set_xticks(hs)
+            if i == 0:
+                ax.set_title(f"{point} ({n[0]} seed{'s' * (n[0] > 1)})", fontsize=8)
+            if j == 0:
+                ax.set_ylabel(f"{task}: success %", fontsize=8)
+            if i == len(rows) - 1:
+                ax.set_xlabel("horizon H", fontsize=8)
+    axes[0, -1].legend(fontsize=6, loc="lower right")
+    fig.suptitle(f"scale study: {runs[0]['episodes_per_task']} episodes per task; bars and bands: 95 % over seeds",
+                 fontsize=8)
+    save_figure(fig, path, data)
+    return data

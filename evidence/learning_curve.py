@@ -19,8 +19,9 @@ import numpy as np
 
 from evidence import paired
 from experiment import provenance
+from experiment.registry import H10, H20, H30, SINGLES
 
-HORIZONS = ("H=10", "H=20", "H=30")
+HORIZONS = SINGLES
 
 
 def load_curve(files: list[str]) -> tuple[list[int], list[dict], list[str]]:
@@ -78,7 +79,7 @@ def markdown(files: list[str]) -> str:
     gap = ["| training steps | " + " | ".join(f"{t}" for t in [*tasks, "average"]) + " |",
            "| --- " * (len(tasks) + 2) + "|"]
     for s in steps:
-        cells = [_pts(c) for c in paired.compare(runs, f"H=10 @{s}", f"H=30 @{s}", tasks)]
+        cells = [_pts(c) for c in paired.compare(runs, f"{H10} @{s}", f"{H30} @{s}", tasks)]
         gap.append(f"| {s} | " + " | ".join(cells) + " |")
     return (f"### Average success (%) against training steps, mean ± std over training seeds {seeds}; "
             f"the best single horizon at {top} steps, {best}, against itself at each S (points, 95% interval)\n\n"
@@ -110,7 +111,7 @@ def seed_plan(files: list[str], steps: int, episodes: int = 200) -> str:
     lines = ["| difference (average over tasks) | seed, episode, interaction (points²) | half-width at 10 / 20 seeds "
              f"× {episodes} episodes | seeds for ±{100 * paired.MARGIN / 2:.0f} point (95 % range) |",
              "| --- | --- | --- | --- |"]
-    for a, b in (("H=10", "H=30"), ("H=10", "H=20"), ("H=20", "H=30")):
+    for a, b in ((H10, H30), (H10, H20), (H20, H30)):
         (_, oa), (_, ob) = (paired.outcomes(runs, f"{n} @{steps}", tasks) for n in (a, b))
         d = (oa - ob).mean(axis=2)
         comps = ", ".join(f"{1e4 * v:.1f}" for v in paired.variance_components(d))

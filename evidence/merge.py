@@ -20,9 +20,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from evidence import claims
+from evidence import claims, study_tables, tables
 from experiment import provenance
-from evidence import tables
+from experiment.registry import SCALE_POINTS, at_point, scale_policies
 
 SUMMED = ("wall_seconds", "checkpoints_reused", "policies_trained")
 
@@ -98,8 +98,6 @@ def merge_scale(results: list[tuple[str, dict]]) -> dict:
     run had trained every (point, seed) cell: runs joined in the study's order, each point's gate
     summarised again over all its seeds, the paired comparisons made again; ValueError naming the
     field when two are not comparable or hold the same cell."""
-    from experiment import scale
-    from experiment import studies
 
     if len(results) < 2:
         raise ValueError("results: expected at least two files to merge")
@@ -117,15 +115,14 @@ def merge_scale(results: list[tuple[str, dict]]) -> dict:
             if "per_seed_pct" not in g:
                 raise ValueError(f"studies.scale.gate: {label} keeps no per-seed weights (an older run); rerun it")
             gates.setdefault(g["point"], {}).update(zip(g["seeds"], g["per_seed_pct"]))
-    order = [p for p, _ in scale.SCALE_POINTS]
-    rank = {f"{b} at {p}": (i, j) for i, (p, o) in enumerate(scale.SCALE_POINTS)
-            for j, b in enumerate(scale.scale_policies(p, o))}
+    order = [p for p, _ in SCALE_POINTS]
+    rank = {at_point(b, p): (i, j) for i, (p, o) in enumerate(SCALE_POINTS) for j, b in enumerate(scale_policies(p, o))}
     runs = sorted((r for _, res in results for r in res["studies"]["scale"]["runs"]),
                   key=lambda r: (*rank[r["name"]], r["seed"]))
     points = [p for p in order if p in gates]
     base, tasks = results[0][1], results[0][1]["tasks"]
-    rec = {"runs": runs, "gate": [scale.gate_summary(p, gates[p]) for p in points], "points": points}
-    rec["comparisons"] = studies.comparisons("scale", runs, tasks)
+    rec = {"runs": runs, "gate": [study_tables.gate_summary(p, gates[p]) for p in points], "points": points}
+    rec["comparisons"] = study_tables.comparisons("scale", runs, tasks)
     seeds = sorted({s for _, res in results for s in res["config"]["seeds"]})
     return {**base, "config": {**base["config"], "seeds": seeds, "scale_points": points}, "studies": {"scale": rec},
             "wall_seconds": sum(res.get("wall_seconds", 0) for _, res in results),
@@ -136,8 +133,7 @@ def merge_scale(results: list[tuple[str, dict]]) -> dict:
 def merge_study_seeds(results: list[tuple[str, dict]]) -> dict:
     """One --study result from (label, result) pairs on disjoint training seeds, as if one run had
     trained every seed: each study's runs joined and its paired comparisons made again over all
-    the seeds (`studies.comparisons`), l1-error's per-seed errors joined in seed order."""
-    from experiment import studies
+    the seeds (`study_tables.comparisons`), l1-error's per-seed errors joined in seed order."""
 
     seen = _seed_owners(results)
     (label0, base), seeds = results[0], sorted(seen)
@@ -174,7 +170,7 @@ def merge_study_seeds(results: list[tuple[str, dict]]) -> dict:
         runs = sorted((r for _, rec, _ in recs for r in rec["runs"]), key=lambda r: (order[r["name"]], r["seed"]))
         merged_studies[name] = {**recs[0][1], "runs": runs}
         if "comparisons" in recs[0][1]:
-            merged_studies[name]["comparisons"] = studies.comparisons(name, runs, base["tasks"])
+            merged_studies[name]["comparisons"] = study_tables.comparisons(name, runs, base["tasks"])
     return {**base, "config": {**base["config"], "seeds": seeds}, "studies": merged_studies,
             "wall_seconds": sum(res.get("wall_seconds", 0) for _, res in results),
             "merged_from": _merged_from(results)}

@@ -11,13 +11,17 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from evidence import claims, figures, learning_curve, merge, paired, scale_winners, study_tables, tables
+from experiment import provenance
+from experiment.registry import needs
+from experiment.rollout import GATE_STEPS
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def learning_curve(path: Path | None = None, table: bool = True) -> str:
+def learning_curve_page(path: Path | None = None, table: bool = True) -> str:
     """evidence/learning_curve.py on results/learning-curve/: its tables, or (table=False) the
     numbers its figure plots, drawn to `path` when one is given."""
-    from evidence import learning_curve
 
     files = sorted((str(p) for p in (ROOT / "results/learning-curve").glob("lc-*.json")),
                    key=lambda f: int(f.rsplit("-", 1)[1].split(".")[0]))
@@ -34,8 +38,6 @@ def _batch_files(folder: str) -> list[Path]:
 def _merged_batches(folder: str, kind: str) -> dict | None:
     """The batches in `folder` (sS1-S2.json, of `kind` "runs" or "studies"), merged over their
     training seeds as `python merge.py seeds` merges them; None when the folder holds none."""
-    from evidence import merge
-    from experiment import provenance
 
     files = _batch_files(folder)
     if not files:
@@ -61,7 +63,6 @@ def _study_folders() -> list[str]:
 def _decisive_studies_merged(runs: dict) -> list[dict]:
     """Each folder of study batches, merged over its seeds and read only if comparable with the
     merged default `runs`; [] before any study batch."""
-    from experiment import provenance
 
     groups = []
     for folder in _study_folders():
@@ -75,8 +76,6 @@ def _decisive_studies_merged(runs: dict) -> list[dict]:
 def decisive(part: str):
     """The merged decisive runs' Claims table ("claims") or the run's tables."""
     def make() -> str:
-        from evidence import claims
-        from evidence import tables
 
         merged = _decisive_merged()
         if part == "claims":
@@ -89,7 +88,6 @@ def decisive_gate() -> str:
     """What the learned gate does in the decisive runs: each MoH policy's mean weight per horizon
     (%) over the first GATE_STEPS steps of every chunk its fixed-execution evaluation predicted, for
     the run's first training seed (a run keeps the gate weights of its first seed only)."""
-    from experiment.rollout import GATE_STEPS
 
     merged = _decisive_merged()
     tasks, seed, out = merged["tasks"], merged["config"]["seeds"][0], []
@@ -106,12 +104,11 @@ def decisive_gate() -> str:
 
 def decisive_studies() -> str:
     """The study batches' tables, each study folder merged over its seeds (`_study_folders`)."""
-    from experiment import studies
 
     groups = _decisive_studies_merged(_decisive_merged())
     if not groups:
         raise ValueError("results/decisive/studies/: holds no study batch yet")
-    return "\n\n".join(studies.markdown(merged).strip() for merged in groups)
+    return "\n\n".join(study_tables.markdown(merged).strip() for merged in groups)
 
 
 MAZES = "results/decisive/mazes"  # one folder per maze (Medium/, Large/), each of seed batches sS1-S2.json
@@ -120,7 +117,6 @@ MAZES = "results/decisive/mazes"  # one folder per maze (Medium/, Large/), each 
 def _decisive_mazes() -> dict[str, dict]:
     """maze -> its batches merged over their training seeds, for each maze folder that holds one;
     Medium and Large first (`claims.MAZE_TASKS`: the shorter maze first), then any other by name."""
-    from evidence import claims
 
     order = list(claims.MAZE_TASKS.values())
     folders = sorted((p for p in (ROOT / MAZES).glob("*") if p.is_dir()),
@@ -132,8 +128,6 @@ def _decisive_mazes() -> dict[str, dict]:
 def maze_claims() -> str:
     """PointMaze's Claims table (`claims.maze_claims_markdown`) on Medium and Large joined, once both
     hold their planned training seeds (on the decisive episodes; `claims.PLANNED_SEEDS`)."""
-    from evidence import claims
-    from evidence import merge
 
     mazes, want, plan = _decisive_mazes(), list(claims.MAZE_TASKS.values()), claims.PLANNED_SEEDS["mazes"]
     missing = []
@@ -153,9 +147,6 @@ def maze_claims() -> str:
 def maze_tables() -> str:
     """The mazes' tables: joined over the mazes once they hold the same training seeds, each maze's
     own before that (one maze in, or a maze whose batches are still landing)."""
-    from evidence import claims
-    from evidence import merge
-    from evidence import tables
 
     mazes = _decisive_mazes()
     if not mazes:
@@ -174,7 +165,6 @@ def maze_tables() -> str:
 def decisive_costs() -> str:
     """What each committed decisive batch cost, read from its own wall and phase seconds: one row
     per batch file, the default runs first, then the study batches."""
-    from experiment import provenance
 
     def seconds(s: float) -> str:
         return f"{s:,.0f} s ({s / 60:,.0f} min)"
@@ -224,9 +214,8 @@ def study_trains(cfg: dict) -> tuple[int, int]:
     """How many policies a seed a study batch trains itself (those its studies need that are not
     default policies of flow), and how many default ones it needs besides (from the default
     batch's checkpoints where they were on disk, else trained inside its wall time too)."""
-    from experiment import studies
 
-    needed = {(name, objective) for study in cfg["study"] for name, objective in studies.needs(study, cfg.get("scale_points") or ())}
+    needed = {(name, objective) for study in cfg["study"] for name, objective in needs(study, cfg.get("scale_points") or ())}
     own = {name for name, objective in needed if objective is not None or name not in cfg["policies"]}
     return len(own), len({name for name, _ in needed} - own)
 
@@ -234,9 +223,6 @@ def study_trains(cfg: dict) -> tuple[int, int]:
 def claims_figure(path: Path | None = None) -> str:
     """The Claims rows of the merged decisive runs as figures.claims_data gives them; drawn to
     `path` when one is given."""
-    from evidence import claims
-    from evidence import figures
-    from evidence import paired
 
     merged = _decisive_merged()
     rows, cfg = claims.default_claims(merged), merged["config"]
@@ -262,10 +248,9 @@ def default_output() -> str:
     return "```\n" + "\n".join(picked) + "\n```\n\n" + first
 
 
-def scale_winners() -> str:
+def scale_winners_page() -> str:
     """Does the best single horizon move with scale? Per point, the best against the worst on
     `reach` and `push-park`, from results/decisive/studies-scale/ merged (`scale_winners.scale_winners`)."""
-    from evidence import scale_winners
 
     merged = _merged_batches("results/decisive/studies-scale", "studies")
     if merged is None:
@@ -279,7 +264,7 @@ def committed(name: str):
 
 
 SOURCES = {
-    "learning-curve": learning_curve,
+    "learning-curve": learning_curve_page,
     "coverage": committed("coverage.md"),
     "bench": committed("perf/bench_moh-1.md"),
     "bench2": committed("perf/bench_moh-2.md"),
@@ -291,7 +276,7 @@ SOURCES = {
     "decisive-gate": decisive_gate,
     "decisive-studies": decisive_studies,
     "decisive-costs": decisive_costs,
-    "decisive-scale-winners": scale_winners,
+    "decisive-scale-winners": scale_winners_page,
     "decisive-maze-claims": maze_claims,
     "decisive-mazes": maze_tables,
     "default-output": default_output,
@@ -300,13 +285,12 @@ SOURCES = {
 
 def scale_figure(path: Path | None = None) -> str:
     """C9's figure from results/decisive/studies-scale/, merged: the numbers it plots ("" before a batch)."""
-    from experiment import scale
 
     merged = _merged_batches("results/decisive/studies-scale", "studies")
-    return "" if merged is None else scale.scale_figure(merged["studies"]["scale"]["runs"], merged["tasks"], path)
+    return "" if merged is None else figures.scale_figure(merged["studies"]["scale"]["runs"], merged["tasks"], path)
 
 
 FIGURES = {"docs/fig_study_scale.png": scale_figure, "docs/fig_claims.png": claims_figure,
-           "docs/fig_learning_curve.png": lambda path=None: learning_curve(path, table=False)}
+           "docs/fig_learning_curve.png": lambda path=None: learning_curve_page(path, table=False)}
 """figure -> the function that gives the numbers it plots (and draws it, given a path): each PNG
 carries those numbers in its Description field, so that a stale figure is found like a stale table."""

@@ -47,6 +47,16 @@ MARGIN = 0.02
 
 
 @functools.lru_cache(maxsize=None)
+def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The 95% Wilson score interval of a binomial proportion."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
 def t_quantile(p: float, df: float) -> float:
     """The p-quantile (p in (0.5, 1)) of Student's t with df > 0 degrees of freedom, by bisection on
     its CDF (Simpson's rule on the density; accurate to about 1e-6 for p <= 0.999)."""

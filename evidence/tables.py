@@ -12,23 +12,8 @@ import time
 
 import numpy as np
 
-from evidence import claims
-from experiment.output_files import ResultSet, atomic_write, prepare_output, write_json, write_text  # noqa: F401 (the API)
-
-# ---------------------------------------------------------------------------------------
-# Statistics
-# ---------------------------------------------------------------------------------------
-
-
-def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """The 95% Wilson score interval of a binomial proportion."""
-    if n == 0:
-        return 0.0, 1.0
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
-
+from evidence.paired import wilson
+from experiment.registry import DENSE, SPECS
 
 # ---------------------------------------------------------------------------------------
 # Tables (markdown, printed and saved as they are)
@@ -106,7 +91,8 @@ def main_and_dense(runs: list[dict], n_exec: int) -> tuple[list[dict], list[dict
     """The runs of the main table (fixed execution of n_exec) and of the dense MoH's table
     (MoH{3..30} with fixed execution of any length, and dynamic inference)."""
     fixed = [r for r in runs if r["execution"] == "fixed" and r["n_exec"] == n_exec]
-    dense = [r for r in runs if r["execution"] == "dynamic" or r["name"].startswith("MoH{3..30}")]
+    dense = [r for r in runs if r["execution"] == "dynamic" or (r["execution"] == "fixed"
+                                                                  and r["horizons"] == list(SPECS[DENSE]["horizons"]))]
     return fixed, dense
 
 
@@ -134,43 +120,3 @@ def default_run_markdown(result: dict) -> str:
             f"{cfg['threads']} torch thread(s)); by phase: "
             + ", ".join(f"{k} {phases[k]:.0f} s" for k in phases if " " not in k)
             + "; slowest jobs: " + ", ".join(f"{k} {phases[k]:.0f} s" for k in slowest) + "\n")
-
-
-def write_default_run(result: dict, files: "ResultSet", phases: "Phases", t_start: float, suite=None) -> str:
-    """The default run's figures, results.md and results.json into `files`; returns results.md.
-    `suite` draws the tasks' figure (the toy's by default)."""
-    from evidence import figures
-
-    runs, tasks, dense, cfg = result["runs"], result["tasks"], "MoH{3..30}", result["config"]
-    fixed, dense_runs = main_and_dense(runs, cfg["n_exec"])
-    with phases("figures"):
-        figures.horizon_figure(fixed, tasks, files.path("fig_horizons.png"))
-        if any(r["execution"] == "dynamic" for r in runs):
-            figures.dynamic_figure(dense_runs, files.path("fig_dynamic.png"))
-        if dense in result["gate_weights"]:
-            horizons = next(r["horizons"] for r in runs if r["name"] == dense)
-            figures.gate_figure(result["gate_weights"][dense], horizons, files.path("fig_gate_weights.png"),
-                                f"{dense}, training seed {cfg['seeds'][0]}, {cfg['episodes_per_task']} episodes per task")
-        figures.tasks_figure(files.path("fig_tasks.png"), suite)
-    result.update(wall_seconds=time.perf_counter() - t_start, phase_seconds=phases.seconds)
-    md = default_run_markdown(result)
-    write_text(files.path("results.md"), md)
-    if claims.decidable(result):
-        write_text(files.path("claims.md"), claims.claims_markdown(result))
-    write_json(files.path("results.json"), result)
-    return md
-
-
-class Phases:
-    """Wall-clock seconds by phase of a run: `with phases("training"): ...`."""
-
-    def __init__(self):
-        self.seconds: dict[str, float] = {}
-
-    @contextlib.contextmanager
-    def __call__(self, name: str):
-        t0 = time.perf_counter()
-        try:
-            yield
-        finally:
-            self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - t0

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import torch
 
-from evidence import tables
+from experiment.output_files import atomic_write
 from policy import MoHPolicy, PolicyConfig
 
 
@@ -68,7 +68,7 @@ def _with_new_fields(policy: dict) -> dict:
 
 def save_checkpoint(path: Path, key: dict, policy: MoHPolicy, stats: dict) -> None:
     ckpt = {"key": json.dumps(key, sort_keys=True), "state_dict": policy.state_dict(), "stats": stats}
-    tables.atomic_write(path, lambda tmp: torch.save(ckpt, tmp))
+    atomic_write(path, lambda tmp: torch.save(ckpt, tmp))
 
 
 @dataclass
@@ -107,7 +107,7 @@ class Partial:
         state = {"key": json.dumps(self.key, sort_keys=True), "step": step, "model": model.state_dict(),
                  "optimizer": opt.state_dict(), "generator": gen.get_state(), "rng": torch.get_rng_state(),
                  "elapsed_s": elapsed_s}
-        tables.atomic_write(self.path, lambda tmp: torch.save(state, tmp))
+        atomic_write(self.path, lambda tmp: torch.save(state, tmp))
         self._last = time.perf_counter()
 
     def remove(self) -> None:

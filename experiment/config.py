@@ -14,21 +14,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import experts
-from experiment import studies
-from experiment import training
 from experiment.cli import check_at_least, flag, parser_for
-from experiment.data import REPRESENTATIONS
-from moh import horizons_from_stride
-
-# The policies of the default run: (name, horizons), the paper's Fig. 1 and Table 1 settings.
-POLICIES = [("H=10", (10,)), ("H=20", (20,)), ("H=30", (30,)),
-            ("MoH{10,20,30}", (10, 20, 30)), (studies.DENSE, horizons_from_stride(30, 3))]
-SINGLES = [n for n, hs in POLICIES if len(hs) == 1]
-MATCHED_EXEC = 10  # MoH{3..30} is also run with fixed execution of 10, about what Algorithm 1 executes at its largest r
-
-# Every policy a run can train by name: the default run's and the studies' variants.
-SPECS = {**{n: {"horizons": hs} for n, hs in POLICIES}, "H=5": {"horizons": (5,)}, "H=40": {"horizons": (40,)},
-         **studies.STUDY_POLICIES}
+from experiment.data import REPRESENTATIONS, demo_seed
+from experiment.registry import DENSE, PAPER_STUDIES, POLICIES, SCALE_POINTS, SPECS, STUDY_NAMES, needs
 
 
 @dataclass
@@ -125,7 +113,7 @@ class Config:
             raise ValueError(f"--seeds: expected distinct integers >= 0, got {self.seeds}")
         lo, hi = self.eval_seed, self.eval_seed + self.episodes_per_task
         for seed in self.seeds:  # evaluating on a policy's own demonstrations would measure memory, not skill
-            d_lo = training.demo_seed(seed)
+            d_lo = demo_seed(seed)
             d_hi = d_lo + experts.attempts_for(self.demos_per_task)
             if lo < d_hi and d_lo < hi:
                 raise ValueError(f"--eval-seed: episodes {lo}..{hi - 1} overlap the demonstrations of training seed "
@@ -134,10 +122,10 @@ class Config:
             raise ValueError(f"--dynamic-r: expected finite numbers > 0, got {self.dynamic_r}")
         if "all" in self.study:  # the paper's nine; scale (ours, and the costliest) only when named
             named = [s for s in self.study if s != "all"]
-            self.study = list(dict.fromkeys([*(s for s in studies.STUDIES if s != "scale"), *named]))
-        unknown = [s for s in self.study if s not in studies.STUDIES]
+            self.study = list(dict.fromkeys([*PAPER_STUDIES, *named]))
+        unknown = [s for s in self.study if s not in STUDY_NAMES]
         if unknown:
-            raise ValueError(f"--study: expected names from {list(studies.STUDIES)} or 'all', got {unknown}")
+            raise ValueError(f"--study: expected names from {list(STUDY_NAMES)} or 'all', got {unknown}")
         if self.representation not in REPRESENTATIONS:
             raise ValueError(f"--representation: expected one of {REPRESENTATIONS}, got {self.representation!r}")
         unknown = [n for n in self.policies if n not in SPECS]
@@ -148,7 +136,7 @@ class Config:
         if "scale" in self.study and self.width != Config.width and not self.quick:
             raise ValueError(f"--width: the scale study sets the width of each of its points; run it at the default "
                              f"{Config.width}, got {self.width}")
-        labels = [p for p, _ in studies.scale.SCALE_POINTS]
+        labels = [p for p, _ in SCALE_POINTS]
         if self.scale_points and ("scale" not in self.study or len(set(self.scale_points)) != len(self.scale_points)
                                   or not set(self.scale_points) <= set(labels)):
             raise ValueError(f"--scale-points: expected distinct labels from {labels} with --study scale, "
@@ -159,18 +147,18 @@ class Config:
         if self.n_exec > shortest:
             raise ValueError(f"--n-exec: expected at most {shortest}, the shortest chunk of this run's policies, "
                              f"got {self.n_exec}")
-        dense = SPECS[studies.DENSE]["horizons"]  # the policy that runs dynamic inference
+        dense = SPECS[DENSE]["horizons"]  # the policy that runs dynamic inference
         if self.dynamic_n > dense[-1]:
-            raise ValueError(f"--dynamic-n: expected at most {dense[-1]}, the chunk of {studies.DENSE}, got {self.dynamic_n}")
+            raise ValueError(f"--dynamic-n: expected at most {dense[-1]}, the chunk of {DENSE}, got {self.dynamic_n}")
         if self.dynamic_m > len(dense):
-            raise ValueError(f"--dynamic-m: expected at most {len(dense)}, the horizons of {studies.DENSE}, "
+            raise ValueError(f"--dynamic-m: expected at most {len(dense)}, the horizons of {DENSE}, "
                              f"got {self.dynamic_m}")
 
     def policy_names(self) -> list[str]:
         """The policies this run trains and evaluates."""
         if not self.study:
             return list(self.policies)
-        return list(dict.fromkeys(n for s in self.study for n, _ in studies.needs(s, self.scale_points)))
+        return list(dict.fromkeys(n for s in self.study for n, _ in needs(s, self.scale_points)))
 
 
 QUICK = dict(demos_per_task=3, episodes_per_task=3, width=16, depth=1, heads=2, flow_steps=2, train_steps=12,
@@ -182,10 +170,10 @@ def parse_config(argv: list[str] | None = None, description: str = "") -> Config
     """The CLI built from Config; unknown flags are errors; --quick sets QUICK or --preset its
     settings (not both), unless a flag overrides them."""
     parser = parser_for(Config, description, more={
-        "study": f"one or more of: {', '.join(studies.STUDIES)}, or all",
+        "study": f"one or more of: {', '.join(STUDY_NAMES)}, or all",
         "policies": "quote each name, e.g. --policies 'H=10' 'MoH{3..30}' (bash expands braces)",
         "preset": f"one of: {', '.join(PRESETS)}",
-        "scale_points": "quoted labels, from: " + ", ".join(repr(p) for p, _ in studies.scale.SCALE_POINTS)})
+        "scale_points": "quoted labels, from: " + ", ".join(repr(p) for p, _ in SCALE_POINTS)})
     given = vars(parser.parse_args(argv))
     if given.get("quick") and given.get("preset") in PRESETS:  # its full-size settings would undo the smoke run's
         raise ValueError(f"--preset: {given['preset']!r} sets full-size settings ({PRESETS[given['preset']]}) that "

@@ -8,7 +8,7 @@ last action ("stay where the task ended"). Two action representations (`REPRESEN
 - "increments": step 1 relative to the agent, each later step relative to the step before it
   (per-step deltas, as LIBERO's delta-mode controller takes them); decoded by a cumulative sum.
 
-`rollout.NormalizedPolicy` undoes both. The z-score statistics are pooled over the chunk's steps
+`NormalizedPolicy` (below) undoes both. The z-score statistics are pooled over the chunk's steps
 (one mean and std per action dimension, pi0's normalization) or, with `per_index`, one per step.
 """
 
@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from torch import Tensor
 
 import toy_env
+from policy import MoHPolicy, Prediction
 
 
 REPRESENTATIONS = ("positions", "increments")
@@ -71,3 +73,41 @@ def normalized_dataset(demos: list[toy_env.Episode], H: int, H_stats: int, repre
     stats = data_stats(obs, chunks if per_index else chunks[:, :H_stats], per_index)
     return (obs - stats["obs_mean"]) / stats["obs_std"], (chunks - stats["act_mean"]) / stats["act_std"], stats
 
+
+DEMO_SEED_STRIDE = 1_000_000
+"""Training seed s learns from the successful expert episodes of episode seeds s * 10^6, s * 10^6 + 1,
+... (seed 0: 0, 1, ...), so the seeds' data differ and their spread includes the data's; the
+evaluation episode ranges (50,000+ validation, 100,000+ and 300,000+ evaluation) lie between."""
+
+
+def demo_seed(seed: int) -> int:
+    """The first episode seed of training seed `seed`'s demonstrations."""
+    return seed * DEMO_SEED_STRIDE
+
+
+class NormalizedPolicy:
+    """A trained policy plus the data statistics it was trained with (saved beside it).
+
+    Takes raw observations (B, obs_dim) and returns chunks in the environment's action units.
+    The policy predicts chunks relative to the agent's position at the chunk's start (delta
+    actions): near a target the numbers to get right are small, which
+    a small network learns far more precisely than absolute positions on the whole table.
+    Disagreement is left in normalized action units (Algorithm 1 only uses its ratios).
+    """
+
+    def __init__(self, policy: MoHPolicy, stats: dict[str, Tensor], representation: str = "positions",
+                 origin: slice | None = toy_env.AGENT_XY):
+        self.policy, self.stats, self.representation, self.origin = policy.eval(), stats, representation, origin
+        self.horizons = policy.horizons
+
+    def __call__(self, obs: np.ndarray, noise: Tensor | None = None) -> Prediction:
+        s, H = self.stats, self.horizons[-1]
+        x = (torch.as_tensor(obs, dtype=torch.float32) - s["obs_mean"]) / s["obs_std"]
+        pred = self.policy.predict(x, noise=noise if self.policy.config.objective == "flow" else None)
+        mean, std = (s[k] if s[k].dim() == 1 else s[k][:H] for k in ("act_mean", "act_std"))  # pooled or per step
+        fused = decode(pred.fused * std + mean, self.representation)
+        per_h = decode(pred.per_horizon * std + mean, self.representation)
+        if self.origin is not None:  # relative to the agent's position (None: forces, as they are)
+            origin = torch.as_tensor(obs[:, self.origin], dtype=torch.float32)  # (B, D)
+            fused, per_h = fused + origin[:, None], per_h + origin[:, None, None]
+        return pred._replace(fused=fused, per_horizon=per_h)

@@ -18,36 +18,7 @@ from torch import Tensor
 
 import toy_env
 from consensus import AdaptiveTemporalEnsemble, consensus_length
-from experiment.data import decode
-from policy import MoHPolicy, Prediction
-
-
-class NormalizedPolicy:
-    """A trained policy plus the data statistics it was trained with (saved beside it).
-
-    Takes raw observations (B, obs_dim) and returns chunks in the environment's action units.
-    The policy predicts chunks relative to the agent's position at the chunk's start (delta
-    actions): near a target the numbers to get right are small, which
-    a small network learns far more precisely than absolute positions on the whole table.
-    Disagreement is left in normalized action units (Algorithm 1 only uses its ratios).
-    """
-
-    def __init__(self, policy: MoHPolicy, stats: dict[str, Tensor], representation: str = "positions",
-                 origin: slice | None = toy_env.AGENT_XY):
-        self.policy, self.stats, self.representation, self.origin = policy.eval(), stats, representation, origin
-        self.horizons = policy.horizons
-
-    def __call__(self, obs: np.ndarray, noise: Tensor | None = None) -> Prediction:
-        s, H = self.stats, self.horizons[-1]
-        x = (torch.as_tensor(obs, dtype=torch.float32) - s["obs_mean"]) / s["obs_std"]
-        pred = self.policy.predict(x, noise=noise if self.policy.config.objective == "flow" else None)
-        mean, std = (s[k] if s[k].dim() == 1 else s[k][:H] for k in ("act_mean", "act_std"))  # pooled or per step
-        fused = decode(pred.fused * std + mean, self.representation)
-        per_h = decode(pred.per_horizon * std + mean, self.representation)
-        if self.origin is not None:  # relative to the agent's position (None: forces, as they are)
-            origin = torch.as_tensor(obs[:, self.origin], dtype=torch.float32)  # (B, D)
-            fused, per_h = fused + origin[:, None], per_h + origin[:, None, None]
-        return pred._replace(fused=fused, per_horizon=per_h)
+from experiment.data import NormalizedPolicy
 
 
 GATE_STEPS = 3

@@ -24,15 +24,13 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from experiment import distributed
 import experts
-from experiment import provenance
+from experiment import distributed, provenance
 from experiment.checkpoints import CheckpointError, Partial, load_checkpoint, save_checkpoint
-from experiment.data import normalized_dataset
+from experiment.data import DEMO_SEED_STRIDE, NormalizedPolicy, demo_seed, normalized_dataset  # noqa: F401 (the API)
 from flow import sample_tau
 from moh import NonFiniteError
 from policy import MoHPolicy, PolicyConfig
-from experiment.rollout import NormalizedPolicy
 
 
 @dataclass
@@ -145,17 +143,6 @@ def train_key(pcfg: PolicyConfig, cfg, seed: int, world_size: int = 1) -> dict:
 # Each training seed's demonstrations
 # ---------------------------------------------------------------------------------------
 
-DEMO_SEED_STRIDE = 1_000_000
-"""Training seed s learns from the successful expert episodes of episode seeds s * 10^6, s * 10^6 + 1,
-... (seed 0: 0, 1, ...), so the seeds' data differ and their spread includes the data's; the
-evaluation episode ranges (50,000+ validation, 100,000+ and 300,000+ evaluation) lie between."""
-
-
-def demo_seed(seed: int) -> int:
-    """The first episode seed of training seed `seed`'s demonstrations."""
-    return seed * DEMO_SEED_STRIDE
-
-
 @dataclass
 class Dataset:
     """One training seed's data: its demonstrations, their normalized chunks and the statistics."""
@@ -246,7 +233,7 @@ class Trainer:
         return policy, False
 
     def normalized(self, name: str, seed: int, objective: str | None = None) -> NormalizedPolicy:
-        """`get`'s policy with its seed's statistics, taking raw observations (rollout.NormalizedPolicy)."""
+        """`get`'s policy with its seed's statistics, taking raw observations (data.NormalizedPolicy)."""
         return NormalizedPolicy(self.get(name, seed, objective)[0], self.data(seed).stats, self.cfg.representation,
                                 self.suite.origin)
 

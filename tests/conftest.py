@@ -63,7 +63,7 @@ _background: dict = {}
 
 def _start_all_studies() -> None:
     out = Path(tempfile.mkdtemp(prefix="moh-all-studies-"))
-    code = f"import sys; from experiment import scale; scale.SCALE_POINTS = {SCALE_POINTS!r}; import train_toy; train_toy.main(sys.argv[1:])"
+    code = f"import sys; from experiment import registry; registry.SCALE_POINTS = {SCALE_POINTS!r}; import train_toy; train_toy.main(sys.argv[1:])"
     args = ["--quick", "--study", "all", "scale", "--episodes-per-task", "2", "--out", str(out / "run"),
             "--scale-points", "W=128", "W=128, 2x steps"]  # a batch of points: W=32 left out
     with open(out / "stdout.txt", "w") as so, open(out / "stderr.txt", "w") as se:  # files: a pipe would fill

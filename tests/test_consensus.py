@@ -140,7 +140,8 @@ def test_ate_rollout_executes_one_ensembled_action_per_policy_call():
     """rollout.evaluate with ATE: the policy is queried every step (throughput 1)."""
     import toy_env
     from policy import MoHPolicy, PolicyConfig
-    from experiment.rollout import NormalizedPolicy, evaluate
+    from experiment.data import NormalizedPolicy
+    from experiment.rollout import evaluate
 
     torch.manual_seed(0)
     policy = MoHPolicy(PolicyConfig(obs_dim=toy_env.OBS_DIM, act_dim=2, horizons=(2, 4), width=8, depth=1, heads=2))

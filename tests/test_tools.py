@@ -19,7 +19,8 @@ from evidence import merge
 from experiment import output_files
 from evidence import pages
 from experiment import provenance
-from evidence import scale_winners
+from evidence import scale_winners, study_tables
+from experiment import registry
 from evidence import page_sources
 import train_toy as tt
 from experiment import training
@@ -186,10 +187,9 @@ def test_merging_refuses_shared_seeds_other_fingerprints_and_other_configs(runs)
 def _study_result(both: dict, seeds: list[int]) -> dict:
     """A --study result on `seeds` made from the quick two-seed run's records: its fixed runs
     renamed into the ATE study's rows, and an l1-error row per single horizon."""
-    from experiment import studies
 
-    rename = {"H=30": "baseline H=30", "H=10": "baseline H=30 + ATE", studies.DENSE: studies.DENSE,
-              "MoH{10,20,30}": f"{studies.DENSE} + ATE"}
+    rename = {"H=30": "baseline H=30", "H=10": "baseline H=30 + ATE", registry.DENSE: registry.DENSE,
+              "MoH{10,20,30}": f"{registry.DENSE} + ATE"}
     runs = sorted(({**r, "name": rename[r["name"]]} for r in both["runs"]
                    if r["name"] in rename and r["execution"] == "fixed" and r["n_exec"] == 5 and r["seed"] in seeds),
                   key=lambda r: (list(rename.values()).index(r["name"]), r["seed"]))  # a study's order
@@ -198,7 +198,7 @@ def _study_result(both: dict, seeds: list[int]) -> dict:
           for i, n in enumerate(("H=10", "H=30")) for split in ("train", "held-out")]
     rest = {k: v for k, v in both.items() if k not in ("runs", "comparisons", "gate_weights", "expert_success")}
     return {**rest, "config": {**both["config"], "seeds": seeds, "study": ["ate", "l1-error"]},
-            "studies": {"ate": {"runs": runs, "alpha": 0.1, "k": 2, "comparisons": studies.comparisons("ate", runs, tasks)},
+            "studies": {"ate": {"runs": runs, "alpha": 0.1, "k": 2, "comparisons": study_tables.comparisons("ate", runs, tasks)},
                         "l1-error": {"rows": l1, "demos_per_task": 3}}}
 
 
@@ -234,20 +234,18 @@ def _scale_result(both: dict, cells: dict[str, list[int]]) -> dict:
     """A --study scale result holding `cells` (scale point -> training seeds) made from the quick
     two-seed run's records: its single horizons and MoH{10,20,30} at each point (the same outcomes
     at every point), and a gate weight per seed that depends on the point and the seed."""
-    from experiment import scale
-    from experiment import studies
 
-    bases = [*scale.SCALE_SINGLES, scale.SCALE_MOH]
+    bases = [*registry.SCALE_SINGLES, registry.SCALE_MOH]
     runs = [{**r, "name": f"{r['name']} at {point}", "point": point}
-            for point in (p for p, _ in scale.SCALE_POINTS if p in cells) for b in bases for r in both["runs"]
+            for point in (p for p, _ in registry.SCALE_POINTS if p in cells) for b in bases for r in both["runs"]
             if r["name"] == b and r["execution"] == "fixed" and r["n_exec"] == 5 and r["seed"] in cells[point]]
-    gate = [scale.gate_summary(point, {s: [10.0 * s + len(point), 50.0, 40.0 - 10 * s - len(point)] for s in seeds})
+    gate = [study_tables.gate_summary(point, {s: [10.0 * s + len(point), 50.0, 40.0 - 10 * s - len(point)] for s in seeds})
             for point, seeds in cells.items()]
     rest = {k: v for k, v in both.items() if k not in ("runs", "comparisons", "gate_weights", "expert_success")}
     seeds = sorted({s for v in cells.values() for s in v})
     return {**rest, "config": {**both["config"], "seeds": seeds, "study": ["scale"], "scale_points": list(cells)},
             "studies": {"scale": {"runs": runs, "gate": gate, "points": list(cells),
-                                  "comparisons": studies.comparisons("scale", runs, both["tasks"])}}}
+                                  "comparisons": study_tables.comparisons("scale", runs, both["tasks"])}}}
 
 
 def test_scale_batches_of_points_and_seeds_merge_into_what_one_run_of_every_cell_holds(runs):
@@ -273,18 +271,17 @@ def test_c9_has_no_verdict_until_every_scale_point_holds_its_planned_seeds(runs)
     """C9 runs in batches over sittings: a verdict read off the first batches would be read before
     its planned cells (seeds 0-4; 0-2 at W=128) are in, so until then the row is interim. Twice
     the steps is the plateau check beside C9, not one of its points (2026-12-19)."""
-    from experiment import scale
 
     both = json.loads(runs["both"].read_text())  # seeds 0, 1; seeds 2-5 relabel their records
     both = {**both, "runs": both["runs"] + [{**r, "seed": r["seed"] + k} for k in (2, 4) for r in both["runs"]]}
     seeds = list(claims.PLANNED_SEEDS["C9"])
-    plan = {p: seeds[:scale.TWICE_SEEDS] if p in claims.C9_THREE_SEED_POINTS or o.get("steps_factor", 1) > 1 else seeds
-            for p, o in scale.SCALE_POINTS}
+    plan = {p: seeds[:registry.TWICE_SEEDS] if p in claims.C9_THREE_SEED_POINTS or o.get("steps_factor", 1) > 1 else seeds
+            for p, o in registry.SCALE_POINTS}
     res = _scale_result(both, plan)
     full = claims.study_claims(res["studies"], plan={"C9": seeds})["C9"]
     assert full["verdict"] in claims.paired.VERDICTS and full["ours"].count("(") == len(claims.C9_POINTS) == 5
     assert "2x steps" not in full["ours"]  # a verdict per point of C9, none for the plateau check
-    assert claims.C9_POINTS == tuple(p for p, o in scale.SCALE_POINTS if o.get("steps_factor", 1) <= 1)  # no drift
+    assert claims.C9_POINTS == tuple(p for p, o in registry.SCALE_POINTS if o.get("steps_factor", 1) <= 1)  # no drift
     for short in ({**plan, "W=64": [0, 1, 2, 3]}, {p: v for p, v in plan.items() if p != "W=16"},
                   {**plan, "W=128": [0, 1]}):
         row = claims.study_claims(_scale_result(both, short)["studies"], plan={"C9": seeds})["C9"]
@@ -362,14 +359,13 @@ def test_the_claims_note_says_each_scale_point_has_its_own_seeds_while_their_see
 def test_the_study_page_says_how_many_seeds_each_comparison_pairs_when_rows_differ(runs):
     """Merged scale batches pair W=16 on seeds 0-1 and W=32 on seed 0: a header "over the 2 training
     seed(s)" would pass W=32's episodes-only intervals off as two seeds' (it did, until 2026-12-19)."""
-    from experiment import studies
 
     both = json.loads(runs["both"].read_text())
-    page = studies.markdown({**_scale_result(both, {"W=16": [0, 1], "W=32": [0]}), "wall_seconds": 1.0})
+    page = study_tables.markdown({**_scale_result(both, {"W=16": [0, 1], "W=32": [0]}), "wall_seconds": 1.0})
     assert "over each row's training seeds (its last column) and the episodes" in page and "2 training seed(s)" not in page
     rows = {line.split(" | ")[0].strip("| "): line for line in page.splitlines() if " − " in line and "at W=" in line}
     assert rows and all(line.endswith(" | 2 |" if "W=16" in a else " | 1 |") for a, line in rows.items())
-    even = studies.markdown({**_scale_result(both, {"W=16": [0, 1], "W=32": [0, 1]}), "wall_seconds": 1.0})
+    even = study_tables.markdown({**_scale_result(both, {"W=16": [0, 1], "W=32": [0, 1]}), "wall_seconds": 1.0})
     assert "over the 2 training seed(s) and the episodes" in even and "training seeds |" not in even
 
 
@@ -586,11 +582,11 @@ def test_a_second_run_on_a_held_folder_is_refused_and_a_dead_holder_leaves_no_lo
 
 
 def test_a_worker_refuses_a_job_once_the_code_on_disk_differs_from_the_runs():
-    trainer = training.Trainer(tt.Config(out="o", ckpt_dir="c"), tt.SPECS, fingerprint="0" * 16)
+    trainer = training.Trainer(tt.Config(out="o", ckpt_dir="c"), registry.SPECS, fingerprint="0" * 16)
     with pytest.raises(provenance.CodeChangedError, match="changed on disk after this run started"):
         training._in_worker((len, trainer, ()))
     assert training._in_worker((lambda t: "ran", training.Trainer(
-        tt.Config(out="o", ckpt_dir="c"), tt.SPECS, fingerprint=provenance.fingerprint()), ())) == "ran"
+        tt.Config(out="o", ckpt_dir="c"), registry.SPECS, fingerprint=provenance.fingerprint()), ())) == "ran"
 
 
 def test_checkpoint_keys_hold_the_world_size_and_the_balance_statistics_mode():

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 import torch
 
-from evidence import tables
+from evidence import study_tables
+from experiment import config, output_files, registry
 import experts
 import toy_env
 import train_toy as tt
@@ -92,7 +93,7 @@ def test_a_rerun_that_loads_checkpoints_reproduces_their_numbers(quick_runs, tmp
 
 
 def tiny_setup(seed=0):
-    cfg = tt.Config(out="unused", ckpt_dir="unused", **{**tt.QUICK, "train_steps": 5})
+    cfg = tt.Config(out="unused", ckpt_dir="unused", **{**config.QUICK, "train_steps": 5})
     demos = experts.collect_demos("reach", 2) + experts.collect_demos("push", 2)
     obs, chunks = build_dataset(demos, 6)
     pcfg = PolicyConfig(obs_dim=toy_env.OBS_DIM, act_dim=toy_env.ACT_DIM, horizons=(3, 6), width=16,
@@ -159,8 +160,8 @@ def test_a_partial_state_of_another_config_or_unreadable_is_refused(tmp_path):
 
 def test_the_trainer_goes_on_from_a_killed_policy_and_removes_its_partial_state(tmp_path, monkeypatch, capsys):
     def trainer(folder):
-        cfg = tt.Config(out="unused", ckpt_dir=str(folder), **{**tt.QUICK, "demos_per_task": 2, "train_steps": 8})
-        return training.Trainer(cfg, tt.SPECS)
+        cfg = tt.Config(out="unused", ckpt_dir=str(folder), **{**config.QUICK, "demos_per_task": 2, "train_steps": 8})
+        return training.Trainer(cfg, registry.SPECS)
 
     whole = trainer(tmp_path / "whole").get("H=10", 0)[0].state_dict()
     with monkeypatch.context() as m:
@@ -215,13 +216,13 @@ def test_an_interrupted_write_leaves_no_file(tmp_path):
         raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        tables.atomic_write(tmp_path / "results.json", interrupted)
+        output_files.atomic_write(tmp_path / "results.json", interrupted)
     assert list(tmp_path.iterdir()) == []
 
 
 def test_each_training_seed_learns_from_its_own_demonstrations_and_seed_0_from_episodes_0_on():
-    cfg = tt.Config(out="unused", ckpt_dir="unused", **{**tt.QUICK, "demos_per_task": 2})
-    trainer = training.Trainer(cfg, tt.SPECS)
+    cfg = tt.Config(out="unused", ckpt_dir="unused", **{**config.QUICK, "demos_per_task": 2})
+    trainer = training.Trainer(cfg, registry.SPECS)
     zero, one = trainer.data(0), trainer.data(1)
     for task in toy_env.TASKS:
         assert [ep.seed for ep in zero.demos[task]] == [ep.seed for ep in experts.collect_demos(task, 2, seed=0)]
@@ -243,19 +244,19 @@ def test_chunks_past_the_episode_end_repeat_the_last_action_relative_to_the_star
 
 
 def test_every_study_policy_has_a_distinct_checkpoint_name():
-    names = [n for n, _ in tt.POLICIES] + list(tt.studies.STUDY_POLICIES)
+    names = [n for n, _ in registry.POLICIES] + list(registry.STUDY_POLICIES)
     cfg = tt.Config(out="o", ckpt_dir="c")
     assert len({training.checkpoint_path(n, cfg, 0) for n in names}) == len(names)
-    for study in tt.studies.STUDIES:
-        assert all(tt.SPECS[n]["horizons"] for n, _ in tt.studies.needs(study)), study
+    for study in registry.STUDY_NAMES:
+        assert all(registry.SPECS[n]["horizons"] for n, _ in registry.needs(study)), study
 
 
 def test_a_scale_point_of_another_width_trains_at_full_settings_without_tripping_the_runs_width_guard():
     """The run of `--study scale` keeps width 32 (a --width would be ignored); each point's policy
     config (`training.for_objective`) is that policy's own, with the point's width, not the run's."""
     cfg = tt.Config(study=["scale"], scale_points=["W=16"], train_steps=24_000)  # not quick
-    trainer = training.Trainer(cfg, tt.SPECS)
-    derived = training.for_objective(cfg, None, tt.SPECS["MoH{10,20,30} @W=16"])
+    trainer = training.Trainer(cfg, registry.SPECS)
+    derived = training.for_objective(cfg, None, registry.SPECS["MoH{10,20,30} @W=16"])
     assert (derived.width, derived.train_steps, derived.study) == (16, 24_000, [])
     assert trainer.cost("MoH{10,20,30} @W=16") == trainer.cost("MoH{10,20,30}") / 2  # half the width
     with pytest.raises(ValueError, match="^--width: the scale study sets the width"):
@@ -269,7 +270,7 @@ def test_an_unknown_flag_is_an_error():
 
 def test_quick_overrides_defaults_but_not_explicit_flags():
     cfg = tt.parse_config(["--quick", "--train-steps", "3"])
-    assert cfg.train_steps == 3 and cfg.width == tt.QUICK["width"]
+    assert cfg.train_steps == 3 and cfg.width == config.QUICK["width"]
     assert tt.parse_config([]).width == tt.Config.width
 
 
@@ -277,17 +278,17 @@ def test_quick_with_a_preset_is_an_error_not_a_full_size_run():
     """The plateau preset's 24,000 steps used to win over --quick's, so a "smoke run" trained for an hour."""
     with pytest.raises(ValueError, match="^--preset: 'plateau' sets full-size settings .* use one of --quick and --preset"):
         tt.parse_config(["--quick", "--preset", "plateau"])
-    assert tt.parse_config(["--preset", "plateau"]).train_steps == tt.PRESETS["plateau"]["train_steps"]
+    assert tt.parse_config(["--preset", "plateau"]).train_steps == config.PRESETS["plateau"]["train_steps"]
 
 
 def test_every_study_runs_in_quick_mode_and_writes_its_table(all_studies_run):
     tmp_path = all_studies_run  # `--quick --study all scale`, scale points W=128 and W=128 at 2x steps
     res = json.loads((tmp_path / "results.json").read_text())
     md = (tmp_path / "results.md").read_text()
-    assert set(res["studies"]) == set(tt.studies.STUDIES)  # "all": the paper's nine, and scale named beside it
+    assert set(res["studies"]) == set(registry.STUDY_NAMES)  # "all": the paper's nine, and scale named beside it
     for name in res["studies"]:
         assert f"### Study `{name}`" in md, name
-    assert md == tt.studies.markdown(res), "a study run's page is what its results.json makes"
+    assert md == study_tables.markdown(res), "a study run's page is what its results.json makes"
     dynamic = res["studies"]["dynamic"]["runs"]
     assert {r["n_exec"] for r in dynamic if r["execution"] == "fixed"} == {5, 10, 15}
     assert all(r["throughput"] == r["n_exec"] for r in dynamic if r["execution"] == "fixed")
@@ -319,7 +320,7 @@ def test_every_study_runs_in_quick_mode_and_writes_its_table(all_studies_run):
     pairs = {(c["a"], c["b"]) for c in scale["comparisons"]}
     assert {("H=10 at W=128, 2x steps", "H=10 at W=128"),
             ("MoH{10,20,30} at W=128", "MoH{10,20,30} mean fusion at W=128")} <= pairs
-    assert tt.SPECS["H=10 @W=128, 2x steps"] == {"horizons": (10,), "width": 128, "steps_factor": 2}
+    assert registry.SPECS["H=10 @W=128, 2x steps"] == {"horizons": (10,), "width": 128, "steps_factor": 2}
     assert (tmp_path / "checkpoints" / "flow-H10-@W128--2x-steps-seed0.pt").exists()
     decided = tt.claims.study_claims(res["studies"])  # C5-C9 read off the studies' own results
     assert set(decided) == {"C5", "C6", "C7", "C8", "C9"}
@@ -392,12 +393,12 @@ def test_an_unwritable_output_folder_fails_at_once_with_one_line(tmp_path, capsy
 
 
 def test_a_result_set_is_replaced_whole_or_not_at_all(tmp_path, monkeypatch):
-    with tables.ResultSet(tmp_path) as files:
-        tables.write_text(files.path("results.md"), "old")
-        tables.write_text(files.path("results.json"), "old")
+    with output_files.ResultSet(tmp_path) as files:
+        output_files.write_text(files.path("results.md"), "old")
+        output_files.write_text(files.path("results.json"), "old")
     with pytest.raises(RuntimeError):  # a failure while the new set is written: the old set stays
-        with tables.ResultSet(tmp_path) as files:
-            tables.write_text(files.path("results.md"), "new")
+        with output_files.ResultSet(tmp_path) as files:
+            output_files.write_text(files.path("results.md"), "new")
             raise RuntimeError
     assert sorted(p.name for p in tmp_path.iterdir()) == [".result-set", "results.json", "results.md"]
     assert (tmp_path / "results.md").read_text() == "old"
@@ -411,9 +412,9 @@ def test_a_result_set_is_replaced_whole_or_not_at_all(tmp_path, monkeypatch):
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         with pytest.raises(KeyboardInterrupt):
-            with tables.ResultSet(tmp_path) as files:
-                tables.write_text(files.path("results.md"), "new")
-                tables.write_text(files.path("results.json"), "new")
+            with output_files.ResultSet(tmp_path) as files:
+                output_files.write_text(files.path("results.md"), "new")
+                output_files.write_text(files.path("results.json"), "new")
                 monkeypatch.setattr(os, "replace", interrupted_replace)
     finally:
         monkeypatch.undo()
