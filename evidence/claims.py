@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from evidence import paired
-from experiment import provenance
+from evidence import comparable
 from experiment.registry import (ABLATIONS, ATE_POLICIES, DENSE, H10, H20, H30, MATCHED, MOH3, REGRESSION_POLICIES,
                                  SCALE_SINGLES, TWICE_SEEDS, at_point, ate_label, regression_label)
 
@@ -55,17 +55,14 @@ STUDY_CLAIMS = [
 # identical ≈ baseline.
 C5_ORDER = [label for label, _ in ABLATIONS[:0:-1]]
 C5_LEVEL = (ABLATIONS[1][0], ABLATIONS[0][0])
-# The decisive runs' planned training seeds by claim (docs/decisions.md, "The decisive runs"), on
-# their episodes (from seed DECISIVE_EVAL_SEED). Their batches land over several sittings; until a
-# row's planned seeds are all in (C9: at each of C9_POINTS, the first three at W=128),
-# it reads "interim": the differences so far and no verdict, so that no verdict is read off the
-# batches that happen to be in. Elsewhere a study row is read on the seeds its run has.
-DECISIVE_EVAL_SEED = 300_000
-PLANNED_SEEDS = {"C5": (2, 3, 4, 5, 6), "C6": (2, 3, 4, 5, 6), "C7": (2, 3, 4, 5, 6), "C8": (2, 3, 4, 5, 6),
-                 "C9": (0, 1, 2, 3, 4), "mazes": (0, 1, 2, 3, 4)}
-# C9's points planned on the first TWICE_SEEDS (three) of its seeds, as twice the steps is:
-# W=128, since 2026-12-19 (for cost, before any W=128 result; docs/decisions.md, "C9 in batches")
-C9_THREE_SEED_POINTS = ("W=128",)
+# The decisive runs' plan (results/plan.json): their episodes (from seed DECISIVE_EVAL_SEED), each
+# row's planned training seeds, and the scale points planned on the first three of C9's. Until a
+# row's planned seeds are all in it reads "interim": the differences so far and no verdict, so that
+# no verdict is read off the batches that happen to be in. Elsewhere a study row is read on the
+# seeds its run has.
+DECISIVE_EVAL_SEED = comparable.PLAN["decisive_eval_seed"]
+PLANNED_SEEDS = {row: tuple(seeds) for row, seeds in comparable.PLAN["planned_seeds"].items()}
+C9_THREE_SEED_POINTS = tuple(comparable.PLAN["c9_three_seed_points"])
 # The points C9 is read on: the issue's widths and its third of the compute. Twice the steps is the
 # plateau check beside them, exploratory (2026-12-19, before any W=128 result: one of its policies
 # trains longer than a sitting here; docs/decisions.md, "C9 in batches of scale points").
@@ -377,14 +374,14 @@ if __name__ == "__main__":
                          "and, for C5-C9, --study runs' with the same config and episodes, each deciding claims "
                          "of its own; prints the Claims table)")
     try:
-        result = provenance.load(sys.argv[1], "runs")
-        studies_results = [provenance.load(f, "studies") for f in sys.argv[2:]]
+        result = comparable.load(sys.argv[1], "runs")
+        studies_results = [comparable.load(f, "studies") for f in sys.argv[2:]]
         missing = missing_for_claims(result)
         if missing:
             raise ValueError(f"{sys.argv[1]}: C1-C4 need the default run's policies on the toy's tasks; it lacks "
                              + ", ".join(missing))
         for f, studies_result in zip(sys.argv[2:], studies_results):
-            provenance.require_beside((sys.argv[1], result), (f, studies_result))
+            comparable.require_beside((sys.argv[1], result), (f, studies_result))
         print(claims_markdown(result, studies_results), end="")
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None

@@ -18,7 +18,7 @@ import argparse
 import numpy as np
 
 from evidence import paired
-from experiment import provenance
+from evidence import comparable
 from experiment.registry import H10, H20, H30, SINGLES
 
 HORIZONS = SINGLES
@@ -26,13 +26,13 @@ HORIZONS = SINGLES
 
 def load_curve(files: list[str]) -> tuple[list[int], list[dict], list[str]]:
     """The training steps (sorted), the runs of every file relabeled 'NAME @S', and the tasks."""
-    results = [(f, provenance.load(f, "runs")) for f in files]
+    results = [(f, comparable.load(f, "runs")) for f in files]
     steps = [res["config"]["train_steps"] for _, res in results]
     if len(set(steps)) != len(steps):
         raise ValueError(f"train_steps: expected one file per training length, got {steps}")
     for (f, res), s in zip(results, steps):  # the same runs but for the steps
         other = {**res, "config": {**res["config"], "train_steps": steps[0]}}
-        provenance.require_comparable([(results[0][0], results[0][1]), (f, other)], tuple(provenance.GROUPS))
+        comparable.require_comparable([(results[0][0], results[0][1]), (f, other)], tuple(comparable.GROUPS))
     runs = [{**r, "name": f"{r['name']} @{s}"} for (_, res), s in zip(results, steps) for r in res["runs"]
             if r["execution"] == "fixed"]
     return sorted(steps), runs, results[0][1]["tasks"]

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from evidence import claims, study_tables, tables
-from experiment import provenance
+from evidence import comparable
 from experiment.registry import SCALE_POINTS, at_point, scale_policies
 
 SUMMED = ("wall_seconds", "checkpoints_reused", "policies_trained")
@@ -32,7 +32,7 @@ def _seed_owners(results: list[tuple[str, dict]]) -> dict[int, str]:
     when two results are not comparable or share a seed."""
     if len(results) < 2:
         raise ValueError("results: expected at least two files to merge")
-    provenance.require_comparable(results, provenance.SAME_RUN)
+    comparable.require_comparable(results, comparable.SAME_RUN)
     seen: dict[int, str] = {}
     for label, res in results:
         for seed in res["config"]["seeds"]:
@@ -83,8 +83,9 @@ def merge_seeds(results: list[tuple[str, dict]]) -> dict:
 
 
 def _merged_from(results: list[tuple[str, dict]]) -> list[dict]:
-    """A merged result's record of its batches: each file, its training seeds and its commit."""
-    return [{"file": label, "seeds": res["config"]["seeds"], "commit": res["provenance"]["commit"]}
+    """A merged result's record of its batches: each file, its training seeds, its commit and fingerprint."""
+    return [{"file": label, "seeds": res["config"]["seeds"], "commit": res["provenance"]["commit"],
+             "fingerprint": res["provenance"]["fingerprint"]}
             for label, res in results]
 
 
@@ -101,7 +102,7 @@ def merge_scale(results: list[tuple[str, dict]]) -> dict:
 
     if len(results) < 2:
         raise ValueError("results: expected at least two files to merge")
-    provenance.require_comparable(results, provenance.SAME_RUN)
+    comparable.require_comparable(results, comparable.SAME_RUN)
     owner, gates = {}, {}
     for label, res in results:
         if list(res["studies"]) != ["scale"]:
@@ -185,7 +186,7 @@ def merge_tasks(results: list[tuple[str, dict]]) -> tuple[list[dict], list[str]]
     if any(res["suite"] == "toy" for _, res in results):
         raise ValueError("suite: merge_tasks joins the mazes of benchmarks/pointmaze.py, one task each; "
                          "the toy's runs hold every task already")
-    provenance.require_comparable(results, ("episodes", "protocol", "training", "code", "seeds"))
+    comparable.require_comparable(results, ("episodes", "protocol", "training", "code", "seeds"))
     tasks = [t for _, res in results for t in res["tasks"]]
     if len(set(tasks)) != len(tasks):
         raise ValueError(f"tasks: expected files with distinct tasks, got {tasks}")
@@ -237,10 +238,10 @@ if __name__ == "__main__":
     try:
         if args[0] == "seeds":
             out, files = args[1], args[2:]
-            merged = merge_seeds([(f, provenance.load(f)) for f in files])
+            merged = merge_seeds([(f, comparable.load(f)) for f in files])
             tables.write_json(out, merged)
             print(f"merged training seeds {merged['config']['seeds']} of {len(files)} files into {out}")
         else:
-            print(tasks_markdown([(f, provenance.load(f, "runs")) for f in args[1:]]))
+            print(tasks_markdown([(f, comparable.load(f, "runs")) for f in args[1:]]))
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None

@@ -11,8 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from evidence import claims, figures, learning_curve, merge, paired, scale_winners, study_tables, tables
-from experiment import provenance
+from evidence import claims, comparable, figures, learning_curve, merge, paired, scale_winners, study_tables, tables
 from experiment.registry import needs
 from experiment.rollout import GATE_STEPS
 
@@ -42,7 +41,7 @@ def _merged_batches(folder: str, kind: str) -> dict | None:
     files = _batch_files(folder)
     if not files:
         return None
-    results = [(str(f.relative_to(ROOT)), provenance.load(f, kind)) for f in files]
+    results = [(str(f.relative_to(ROOT)), comparable.load(f, kind)) for f in files]
     return results[0][1] if len(results) == 1 else merge.merge_seeds(results)
 
 
@@ -68,7 +67,7 @@ def _decisive_studies_merged(runs: dict) -> list[dict]:
     for folder in _study_folders():
         merged = _merged_batches(folder, "studies")
         if merged is not None:
-            provenance.require_beside(("results/decisive", runs), (folder, merged))
+            comparable.require_beside(("results/decisive", runs), (folder, merged))
             groups.append(merged)
     return groups
 
@@ -174,7 +173,7 @@ def decisive_costs() -> str:
     mazes = [(f"{MAZES}/{maze}", "runs") for maze in _decisive_mazes()]
     for folder, kind in [("results/decisive", "runs"), *mazes] + [(folder, "studies") for folder in _study_folders()]:
         for f in _batch_files(folder):
-            res = provenance.load(f, kind)
+            res = comparable.load(f, kind)
             cfg, phases = res["config"], res.get("phase_seconds") or {}
             head = f"| `{f.relative_to(ROOT)}` | "
             wall, n_runs = seconds(res["wall_seconds"]), _runs_of(f)

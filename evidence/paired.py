@@ -296,7 +296,7 @@ def fixed_runs(results: dict, name: str, study: str | None = None) -> list[dict]
 if __name__ == "__main__":
     import sys
 
-    from experiment import provenance
+    from evidence import comparable
 
     usage = ("usage: python paired.py RESULTS_A NAME_A RESULTS_B NAME_B  (two results.json files, possibly the same, "
              "evaluated on the same episodes, each FILE or FILE:STUDY for a study's runs; prints NAME_A - NAME_B per task)")
@@ -305,9 +305,9 @@ if __name__ == "__main__":
     specs = [arg.rsplit(":", 1) if ":" in arg and arg.rsplit(":", 1)[0].endswith(".json") else [arg, None]
              for arg in sys.argv[1:5:2]]
     try:
-        loaded = [(spec[0], provenance.load(spec[0])) for spec in specs]
+        loaded = [(spec[0], comparable.load(spec[0])) for spec in specs]
         # the policies may differ in anything (that is what is compared), not the episodes they were run on
-        provenance.require_comparable(loaded, ("benchmark", "episodes", "seeds", "code"))
+        comparable.require_comparable(loaded, ("benchmark", "episodes", "seeds", "code"))
         tasks = loaded[0][1]["tasks"]
         runs = [{**r, "name": tag} for tag, (_, res), (_, study), name in zip("ab", loaded, specs, sys.argv[2:5:2])
                 for r in fixed_runs(res, name, study)]

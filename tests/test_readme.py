@@ -70,7 +70,7 @@ def test_the_costs_table_names_every_committed_decisive_batch_with_its_own_wall_
     """Each batch file of results/decisive/ (and of its studies*/ folders) has one row, whose wall time is
     the file's own `wall_seconds`: a cost on the pages is read, not typed."""
     from evidence import page_sources
-    from experiment import provenance
+    from evidence import comparable
 
     table = page_sources.decisive_costs()
     folders = [("results/decisive", "runs")] + [(f"results/decisive/{p.name}", "studies")
@@ -80,7 +80,7 @@ def test_the_costs_table_names_every_committed_decisive_batch_with_its_own_wall_
         for f in (ROOT / folder).glob("s*.json"):
             row = [line for line in table.splitlines() if f"`{f.relative_to(ROOT)}`" in line]
             assert len(row) == 1, f
-            assert f"{provenance.load(f, kind)['wall_seconds']:,.0f} s" in row[0], f
+            assert f"{comparable.load(f, kind)['wall_seconds']:,.0f} s" in row[0], f
 
 
 def test_a_cost_row_says_which_policies_its_batch_did_not_train_in_its_own_time():

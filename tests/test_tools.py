@@ -18,6 +18,7 @@ from evidence import claims
 from evidence import merge
 from experiment import output_files
 from evidence import pages
+from evidence import comparable
 from experiment import provenance
 from evidence import scale_winners, study_tables
 from experiment import registry
@@ -70,15 +71,53 @@ def test_results_record_the_suite_the_code_fingerprint_and_the_commit(runs):
     assert res["provenance"]["commit"]
 
 
-def test_the_fingerprint_ignores_docstrings_and_comments_but_not_code(tmp_path, monkeypatch):
-    (tmp_path / "m.py").write_text('"""doc"""\ndef f():\n    """doc"""\n    return 1  # note\n')
+def test_the_fingerprint_ignores_docstrings_comments_imports_and_folders_but_not_code(tmp_path, monkeypatch):
+    (tmp_path / "experiment").mkdir()
+    (tmp_path / "m.py").write_text('"""doc"""\nimport os\ndef f():\n    """doc"""\n    return 1  # note\n')
     monkeypatch.setattr(provenance, "ROOT", tmp_path)
-    monkeypatch.setattr(provenance, "CODE_FILES", ("m.py",))
     base = provenance.fingerprint()
-    (tmp_path / "m.py").write_text('"""other"""\n\ndef f():\n    return 1\n')
+    (tmp_path / "m.py").write_text('"""other"""\nfrom os import path\n\ndef f():\n    return 1\n')
     assert provenance.fingerprint() == base
-    (tmp_path / "m.py").write_text('def f():\n    return 2\n')
+    (tmp_path / "m.py").rename(tmp_path / "experiment" / "m.py")  # a move between the covered folders
+    assert provenance.code_files() == ["experiment/m.py"] and provenance.fingerprint() == base
+    (tmp_path / "experiment" / "m.py").write_text('def f():\n    return 2\n')
     assert provenance.fingerprint() != base
+
+
+def test_every_module_of_the_method_the_toy_and_the_experiment_is_fingerprinted_and_no_reader_is():
+    names = provenance.code_files()
+    for path in ("moh.py", "flow.py", "consensus.py", "policy.py", "toy_env.py", "experts.py", "train_toy.py"):
+        assert path in names, path
+    assert {p.relative_to(ROOT).as_posix() for p in (ROOT / "experiment").glob("*.py")} <= set(names)
+    assert not [n for n in names if n.startswith(("evidence/", "benchmarks/", "tests/"))]
+
+
+def test_the_fingerprint_changes_with_the_numpy_or_pymunk_version(monkeypatch):
+    import numpy
+    import pymunk
+
+    base = provenance.fingerprint()
+    monkeypatch.setattr(numpy, "__version__", "0.0.0")
+    assert provenance.fingerprint() != base
+    monkeypatch.undo()
+    monkeypatch.setattr(pymunk, "version", "0.0.0")
+    assert provenance.fingerprint() != base
+
+
+def test_an_uncommitted_edit_to_any_fingerprinted_file_marks_the_commit_dirty(tmp_path, monkeypatch):
+    subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
+    (tmp_path / "experiment").mkdir()
+    (tmp_path / "experiment" / "m.py").write_text("x = 1\n")
+    (tmp_path / "notes.txt").write_text("not code\n")
+    git = ["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run([*git, "add", "."], check=True)
+    subprocess.run([*git, "commit", "-qm", "c"], check=True)
+    monkeypatch.setattr(provenance, "ROOT", tmp_path)
+    assert not provenance.commit().endswith("+dirty")
+    (tmp_path / "notes.txt").write_text("edited\n")
+    assert not provenance.commit().endswith("+dirty")
+    (tmp_path / "experiment" / "m.py").write_text("x = 2\n")
+    assert provenance.commit().endswith("+dirty")
 
 
 @pytest.mark.parametrize("path, value, field", [("config.train_steps", 13, "config.train_steps"),
@@ -94,7 +133,7 @@ def test_results_that_differ_in_a_group_are_refused_naming_the_field(runs, path,
         target = target[part]
     target[last] = value
     with pytest.raises(ValueError, match=f"^{field}: A has .*, B has "):
-        provenance.require_comparable([("A", a), ("B", b)], tuple(provenance.GROUPS))
+        comparable.require_comparable([("A", a), ("B", b)], tuple(comparable.GROUPS))
 
 
 # -- claims.py --------------------------------------------------------------------------------
@@ -372,16 +411,17 @@ def test_the_study_page_says_how_many_seeds_each_comparison_pairs_when_rows_diff
 def test_only_a_scale_result_from_its_own_commit_is_read_beside_default_runs_of_other_code(runs):
     both = json.loads(runs["both"].read_text())
 
-    def moved(res, commit):  # as if run from another commit, with other code
-        return {**res, "provenance": {**res["provenance"], "commit": commit, "fingerprint": "0" * 16}}
+    def moved(res, commit, fp):  # as if run from another commit, with other code
+        return {**res, "provenance": {**res["provenance"], "commit": commit, "fingerprint": fp}}
 
-    own = provenance.OWN_COMMIT["scale"][0]
+    own, own_fp = comparable.OWN_COMMIT["scale"][0]
     scale_res = _scale_result(both, {"W=32": [0, 1]})
-    provenance.require_beside(("runs", both), ("scale", moved(scale_res, own + "12345")))
-    for study, commit in ((scale_res, "0452275abcde"), (scale_res, own + "12345+dirty"),
-                          (_study_result(both, [0, 1]), own + "12345")):
+    comparable.require_beside(("runs", both), ("scale", moved(scale_res, own + "12345", own_fp)))
+    for study, commit, fp in ((scale_res, "0452275abcde", own_fp), (scale_res, own + "12345+dirty", own_fp),
+                              (scale_res, own + "12345", "0" * 16),  # its commit, but not its commit's code
+                              (_study_result(both, [0, 1]), own + "12345", own_fp)):
         with pytest.raises(ValueError, match="^provenance.fingerprint: runs has"):
-            provenance.require_beside(("runs", both), ("study", moved(study, commit)))
+            comparable.require_beside(("runs", both), ("study", moved(study, commit, fp)))
 
 
 def test_a_certified_fingerprint_combines_as_its_equivalent_and_an_uncertified_one_does_not(runs, monkeypatch):
@@ -391,34 +431,34 @@ def test_a_certified_fingerprint_combines_as_its_equivalent_and_an_uncertified_o
     def of_code(res, code):
         return {**res, "provenance": {**res["provenance"], "fingerprint": code}}
 
-    monkeypatch.setattr(provenance, "EQUIVALENT_CODE", {"f" * 16: {"as": fp}})
-    provenance.require_comparable([("a", both), ("b", of_code(both, "f" * 16))], provenance.SAME_RUN)
+    monkeypatch.setattr(comparable, "EQUIVALENT_CODE", {"f" * 16: {"as": fp}})
+    comparable.require_comparable([("a", both), ("b", of_code(both, "f" * 16))], comparable.SAME_RUN)
     with pytest.raises(ValueError, match="^provenance.fingerprint: a has"):
-        provenance.require_comparable([("a", both), ("b", of_code(both, "e" * 16))], provenance.SAME_RUN)
+        comparable.require_comparable([("a", both), ("b", of_code(both, "e" * 16))], comparable.SAME_RUN)
 
 
 def test_certify_passes_an_identical_rerun_of_other_code_and_refuses_any_differing_outcome(runs):
     both = json.loads(runs["both"].read_text())
     rerun = {**both, "config": {**both["config"], "out": "elsewhere", "ckpt_dir": "elsewhere/ckpt"},
              "provenance": {**both["provenance"], "fingerprint": "f" * 16}}
-    provenance.certify(rerun, both)
+    comparable.certify(rerun, both)
     flipped = json.loads(json.dumps(rerun))
     task = next(iter(flipped["runs"][0]["outcomes"]))
     flipped["runs"][0]["outcomes"][task][0] ^= 1
     with pytest.raises(ValueError, match="^runs: the control differs"):
-        provenance.certify(flipped, both)
+        comparable.certify(flipped, both)
     with pytest.raises(ValueError, match="^config: the control differs"):
-        provenance.certify({**rerun, "config": {**rerun["config"], "train_steps": 1}}, both)
+        comparable.certify({**rerun, "config": {**rerun["config"], "train_steps": 1}}, both)
     with pytest.raises(ValueError, match="^provenance.fingerprint: the control ran the reference's own code"):
-        provenance.certify({**rerun, "provenance": both["provenance"]}, both)
+        comparable.certify({**rerun, "provenance": both["provenance"]}, both)
 
 
-@pytest.mark.parametrize("fp", sorted(provenance.EQUIVALENT_CODE))
+@pytest.mark.parametrize("fp", sorted(comparable.EQUIVALENT_CODE))
 def test_a_certified_fingerprint_has_a_committed_control_that_holds_its_reference_exactly(fp):
-    entry = provenance.EQUIVALENT_CODE[fp]
-    control, reference = (provenance.load(ROOT / entry[k]) for k in ("control", "reference"))
+    entry = comparable.EQUIVALENT_CODE[fp]
+    control, reference = (comparable.load(ROOT / entry[k]) for k in ("control", "reference"))
     assert control["provenance"]["fingerprint"] == fp and reference["provenance"]["fingerprint"] == entry["as"]
-    provenance.certify(control, reference)
+    comparable.certify(control, reference)
     assert not control["provenance"]["commit"].endswith("+dirty")  # it ran from a commit, as it says
 
 
@@ -628,9 +668,10 @@ def test_a_sized_row_whose_seed_variance_is_estimated_at_zero_says_its_plan_can_
 def test_claims_read_studies_run_apart_each_on_its_own_seeds_and_never_one_claim_twice():
     """C6 from an `ate` batch of seeds 2-3 and C8 from a `regression` batch of seeds 4-6: the
     table decides both and its note names each claim's own seeds; two results deciding C6 are refused."""
+    from evidence import comparable
     from experiment import provenance
 
-    res = provenance.load(ROOT / "results/decisive/s0-1.json", "runs")
+    res = comparable.load(ROOT / "results/decisive/s0-1.json", "runs")
     rng = np.random.default_rng(0)
 
     def runs_of(names, seeds):
@@ -729,14 +770,15 @@ def test_maze_pages_wait_for_both_mazes_then_paste_their_claims_tables_and_costs
 
 def test_scale_batches_from_their_own_commit_give_the_claims_row_the_figure_and_cost_rows(runs, tmp_path, monkeypatch):
     """results/decisive/studies-scale/ merges its batches of points and seeds (`merge.merge_scale`),
-    is read beside the default runs though its code differs (`provenance.OWN_COMMIT`), and gives
+    is read beside the default runs though its code differs (`comparable.OWN_COMMIT`), and gives
     C9's row, the scale figure's numbers and one cost row per batch naming its points."""
     both = json.loads(runs["both"].read_text())
     monkeypatch.setattr(page_sources, "ROOT", tmp_path)
     assert page_sources.scale_figure() == ""  # no batch: no figure, and none is stale
     (tmp_path / "results/decisive/studies-scale").mkdir(parents=True)
     (tmp_path / "results/decisive/s0-1.json").write_text(json.dumps(both))
-    moved = {"commit": provenance.OWN_COMMIT["scale"][0] + "12345", "fingerprint": "0" * 16}
+    own, own_fp = comparable.OWN_COMMIT["scale"][0]
+    moved = {"commit": own + "12345", "fingerprint": own_fp}
     for name, cells in (("s0-1-W32.json", {"W=32": [0, 1]}), ("s0-W16.json", {"W=16": [0]}),
                         ("s1-W16.json", {"W=16": [1]})):
         res = _scale_result(both, cells)

@@ -1,0 +1,164 @@
+"""What makes two results comparable, in one place, and the loader every results tool shares.
+
+Reading order: the first file of `evidence/`; `paired.py`, `claims.py`, `merge.py` and the pages
+read every results file through it. A results.json records what determines its numbers (its
+config, the benchmark, the tasks, the episode and training seeds, the world size, and the code's
+fingerprint, `experiment/provenance.py`). Whoever combines two results names the groups below
+that must agree, and `require_comparable` refuses a mismatch with one line naming the field; no
+tool keeps its own partial copy of this rule. What was fixed before the decisive runs (planned
+seeds, certified fingerprints, studies run from their own commits) is data: results/plan.json.
+
+- `benchmark`: the suite (its name and identity) and its tasks;
+- `episodes`: the evaluation episode seeds (a paired difference needs the same episodes);
+- `protocol`: how chunks are executed (--n-exec, Algorithm 1's r, n, m);
+- `training`: everything that changes the weights but the seed;
+- `code`: the fingerprint of the modules that train and evaluate;
+- `seeds`: the training seeds.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PLAN_FILE = ROOT / "results" / "plan.json"
+
+GROUPS = {
+    "benchmark": ("suite", "suite_key", "tasks"),
+    "episodes": ("config.eval_seed", "config.episodes_per_task"),
+    "protocol": ("config.n_exec", "config.dynamic_r", "config.dynamic_n", "config.dynamic_m"),
+    "training": ("config.objective", "config.quick", "config.demos_per_task", "config.width", "config.depth",
+                 "config.heads", "config.context_tokens", "config.flow_steps", "config.train_steps",
+                 "config.batch_size", "config.lr", "config.min_lr", "config.warmup_steps", "config.weight_decay",
+                 "config.grad_clip", "config.balance_stats", "config.threads", "config.representation",
+                 "config.per_index_norm", "provenance.world_size"),
+    "code": ("provenance.fingerprint",),
+    "seeds": ("config.seeds",),
+}
+SAME_RUN = ("benchmark", "episodes", "protocol", "training", "code")
+"""The groups two results on different training seeds must share to be combined (merged seeds, a
+study read beside the default runs)."""
+
+
+def load(path: str | Path, kind: str | None = None) -> dict:
+    """A results.json, or ValueError with one line: a missing, empty or truncated file, one that is
+    not a results object, or (kind "runs" or "studies") one of the other kind."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ValueError(f"{path}: cannot read it ({e.strerror or e})") from None
+    if not text.strip():
+        raise ValueError(f"{path}: the file is empty")
+    try:
+        result = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not valid JSON (truncated? {e.msg} at line {e.lineno})") from None
+    if not isinstance(result, dict) or "config" not in result or not ({"runs", "studies"} & set(result)):
+        raise ValueError(f"{path}: not a results.json of train_toy.py (expected an object with config and runs "
+                         "or studies)")
+    if kind == "runs" and "runs" not in result:
+        raise ValueError(f"{path}: holds --study results; expected a default run's results.json (with runs)")
+    if kind == "studies" and "studies" not in result:
+        raise ValueError(f"{path}: holds a default run's results; expected a --study run's results.json")
+    return result
+
+
+# Fields added to results after some were committed, at the value those were run with.
+ADDED_LATER = {"config.flow_steps": 10}
+
+
+def field(result: dict, path: str, label: str = "results"):
+    value = result
+    for part in path.split("."):
+        if not isinstance(value, dict) or part not in value:
+            if path in ADDED_LATER:
+                return ADDED_LATER[path]
+            raise ValueError(f"{path}: {label} does not record it (written by an older version? rerun it)")
+        value = value[part]
+    return value
+
+
+def _short(value) -> str:
+    text = json.dumps(value, sort_keys=True)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def read_plan(path: Path = PLAN_FILE) -> dict:
+    """results/plan.json: what was fixed before the decisive runs (see its "about")."""
+    plan = json.loads(path.read_text())
+    for key in ("decisive_eval_seed", "planned_seeds", "c9_three_seed_points", "certified", "own_commit"):
+        if key not in plan:
+            raise ValueError(f"{path}: {key}: missing; expected the plan's five entries")
+    return plan
+
+
+PLAN = read_plan()
+EQUIVALENT_CODE = {c["fingerprint"]: c for c in PLAN["certified"]}
+"""Fingerprints certified to compute exactly what another does: fingerprint -> {"as": that other
+fingerprint, "control": a results file (from the repository's root) of a run with this code,
+"reference": the same run with that code, on the same host (float kernels differ between CPUs, so
+the same code and seed on another host gives other last digits)}. `certify` requires the control to
+hold the reference's numbers, episode by episode (a test checks every entry), and results of the two
+fingerprints then count as of the same code (`code_identity`, which follows a chain of them)."""
+OWN_COMMIT = {study: [(o["commit"], o["fingerprint"]) for o in entries] for study, entries in PLAN["own_commit"].items()}
+"""Studies whose decisive batches run from commits of their own: (commit, fingerprint) pairs; a
+batch is read beside the default runs of another fingerprint only when it ran, clean, from one
+of these commits with that commit's fingerprint."""
+
+
+def code_identity(fp: str) -> str:
+    """The fingerprint `fp` counts as when results are combined: the end of its chain of certified
+    equivalents, or itself."""
+    seen = {fp}
+    while fp in EQUIVALENT_CODE:
+        fp = EQUIVALENT_CODE[fp]["as"]
+        if fp in seen:
+            raise ValueError(f"results/plan.json: certified: fingerprint {fp} is certified as itself through a cycle")
+        seen.add(fp)
+    return fp
+
+
+def certify(control: dict, reference: dict) -> None:
+    """ValueError unless `control` (a run of other code, on the reference's host) holds what
+    `reference` holds: the same config but its folders, suite, tasks, and the same runs or studies
+    record, every outcome and gate weight bit for bit."""
+    for path in ("suite", "suite_key", "tasks", "runs", "studies", "config"):
+        a, b = control.get(path), reference.get(path)
+        if path == "config":
+            a, b = ({k: v for k, v in c.items() if k not in ("out", "ckpt_dir")} for c in (a, b))
+        if a != b:
+            raise ValueError(f"{path}: the control differs from its reference; the two codes do not compute the same")
+    if control["provenance"]["fingerprint"] == reference["provenance"]["fingerprint"]:
+        raise ValueError("provenance.fingerprint: the control ran the reference's own code; it certifies nothing")
+
+
+def require_comparable(results: list[tuple[str, dict]], groups: tuple[str, ...]) -> None:
+    """ValueError naming the first field of `groups` on which two of the (label, result) pairs differ
+    (fingerprints as their `code_identity`)."""
+    (label0, first), rest = results[0], results[1:]
+    for label, other in rest:
+        for group in groups:
+            for path in GROUPS[group]:
+                a, b = field(first, path, label0), field(other, path, label)
+                if path == "provenance.fingerprint":
+                    a, b = code_identity(a), code_identity(b)
+                if a != b:
+                    raise ValueError(f"{path}: {label0} has {_short(a)}, {label} has {_short(b)}; results that "
+                                     f"differ in {group} cannot be combined")
+
+
+
+def require_beside(default: tuple[str, dict], study: tuple[str, dict]) -> None:
+    """require_comparable for a --study result read beside a default run's (the Claims table): all of
+    SAME_RUN, but the code for a study of OWN_COMMIT whose every batch ran, clean, from one of its
+    commits with that commit's fingerprint."""
+    names, res = list(study[1].get("studies", {})), study[1]
+    batches = [(m["commit"], m.get("fingerprint")) for m in res.get("merged_from", [])] or [
+        (res["provenance"]["commit"], res["provenance"]["fingerprint"])]
+    pairs = OWN_COMMIT.get(names[0], []) if len(names) == 1 else []
+    own = bool(pairs) and all(not c.endswith("+dirty") and any(c.startswith(commit) and fp == fingerprint
+                                                                for commit, fingerprint in pairs)
+                              for c, fp in batches)
+    require_comparable([default, study], tuple(g for g in SAME_RUN if not (own and g == "code")))
