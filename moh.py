@@ -190,8 +190,8 @@ def balance_loss(alpha: Tensor, horizons, eps: float = 1e-10, reduce_usage=None)
     rest (0 for a single horizon).
 
     `reduce_usage`, if given, maps this batch's usage (N intervals, N horizons) to the usage to
-    use instead: under data parallelism, the mean over all ranks (see `train_toy.py`), so that
-    the "batch" of Eq. (14) is the global batch rather than one rank's shard.
+    use instead: under data parallelism, the mean over all ranks (`experiment/distributed.py`), so
+    that the "batch" of Eq. (14) is the global batch rather than one rank's shard.
     """
     hs = check_horizons(horizons)
     check_tensor("alpha", alpha, 3)

@@ -222,9 +222,7 @@ class ToyEnv(gym.Env):
                                            and np.linalg.norm(s["agent_vel"]) < STOP_SPEED)
         block_in = np.linalg.norm(s["block"] - s["goal"]) < GOAL_TOL
         failed = False
-        if self.task == "reach":
-            success = parked(s["goal"], FINE_TOL)
-        elif self.task == "detour":
+        if self.task in ("reach", "detour"):
             success = parked(s["goal"], FINE_TOL)
         elif self.task == "fork":  # near the other goal: the wrong branch was taken, the episode ends
             success = np.linalg.norm(s["agent"] - s["goal"]) < 2 * REACH_TOL

@@ -1,36 +1,20 @@
 """Paired comparisons of two policies evaluated on the same episodes: the difference and its 95% interval.
 
-Reading order: plumbing for the results, read with `report.py`; nothing here is the method.
-Every policy of a run is evaluated on the same episode seeds (and, over several training seeds,
-the same ones for every training seed), so two policies are compared episode by episode: the
-difference d[s, e] = a[s, e] - b[s, e] of their outcomes (0 or 1) on training seed s and episode
-e varies far less than either success rate, because the hard episodes are hard for both.
+Reading order: the statistics of `evidence/`, read with `tables.py`; nothing here is the method.
+Every policy of a run is evaluated on the same episode seeds (the same for every training seed),
+so two policies are compared episode by episode: d[s, e] = a[s, e] - b[s, e] of their outcomes
+(0 or 1) on training seed s and episode e, which varies far less than either rate.
 
-The interval. The mean difference d.. has two sources of noise: which training seeds were drawn
-(d_s., the per-seed means, vary) and which episodes were drawn (d_.e, the per-episode means over
-seeds, vary). Its variance is estimated as the sum of both one-way estimates,
+The interval: Var(d..) ~= var_s(d_s.) / S + var_e(d_.e) / E (each with the n - 1 divisor), the
+sum of the seed and the episode term, which counts their interaction twice and so errs wide; then
+d.. +- t * sqrt(Var) with Student's t at S - 1 degrees of freedom (E - 1 if fewer). It keeps 95 %
+coverage in every crossed design simulated (`benchmarks/coverage.py`; why not Welch's df:
+docs/decisions.md). With one training seed the seed term is left out and the interval covers the
+episodes only. For the average over tasks the unit is (seed, episode index). Agreement on every
+one of n pairs gives +- 3 / n (the rule of three); every interval is clipped to [-1, 1].
 
-    Var(d..) ~= var_s(d_s.) / S + var_e(d_.e) / E        (each with the unbiased n - 1 divisor)
-
-whose expectation, for seeds and episodes crossed at random (d = mu + u_s + v_e + w_se), is
-s_u^2 / S + s_v^2 / E + 2 s_w^2 / (S E): it counts the interaction twice, so it errs on the wide
-side. The 95% interval is d.. +- t * sqrt(Var) with Student's t at S - 1 degrees of freedom (the
-seed term's own; E - 1 if that is fewer). A Welch-Satterthwaite df, which this module used before,
-rests on the seed term's 2 df at three seeds and is itself random: seeds that happen to agree give
-a small variance *and* a large df, and simulated coverage fell to 0.93 (binary, 3 seeds). With
-S - 1 df the interval keeps 95% (to within the simulation's noise) in every crossed design
-simulated (seed-, episode- and interaction-dominated; Gaussian and logistic-binary outcomes;
-S = 3, 5, 20: `benchmarks/coverage.py`, docs/decisions.md), at a price where the episodes dominate: at 3 seeds
-the interval is up to t(2) / 1.97 = 2.2 times as wide as it needs to be, at 10 seeds 1.15, at 20
-seeds 1.06. With one training seed the seed term cannot be estimated and is left out: the interval
-then covers only the episodes, at E - 1 df (say so wherever it is shown). For the average over
-tasks the unit is (seed, episode index) with the difference averaged over the tasks. Two policies
-that agree on every one of n pairs get +- 3 / n (the rule of three) instead of a zero-width
-interval, and every interval is clipped to [-1, 1], where a difference of two rates lies.
-
-Verdicts read an interval against a margin delta fixed before the decisive runs (MARGIN, dated in
-docs/decisions.md): "level" when the interval lies inside (-delta, +delta), besides "held",
-"not held" and "undecided" (`verdict`).
+Verdicts read an interval against the margin delta fixed before the decisive runs (MARGIN):
+"held", "not held", "level" (inside (-delta, +delta)) or "undecided" (`verdict`).
 
 Shapes: S training seeds, E episodes, T tasks.
 """

@@ -17,6 +17,7 @@ import experts
 from experiment.cli import check_at_least, flag, parser_for
 from experiment.data import REPRESENTATIONS, demo_seed
 from experiment.registry import DENSE, PAPER_STUDIES, POLICIES, SCALE_POINTS, SPECS, STUDY_NAMES, needs
+from policy import PolicyConfig
 
 
 @dataclass
@@ -107,8 +108,6 @@ class Config:
             raise ValueError(f"--min-lr: expected at most --lr={self.lr}, got {self.min_lr}")
         if self.balance_stats not in ("global", "local"):
             raise ValueError(f"--balance-stats: expected 'global' or 'local', got {self.balance_stats!r}")
-        if self.objective not in ("flow", "regression"):
-            raise ValueError(f"--objective: expected 'flow' or 'regression', got {self.objective!r}")
         if not self.seeds or any(s < 0 for s in self.seeds) or len(set(self.seeds)) != len(self.seeds):
             raise ValueError(f"--seeds: expected distinct integers >= 0, got {self.seeds}")
         lo, hi = self.eval_seed, self.eval_seed + self.episodes_per_task
@@ -131,8 +130,11 @@ class Config:
         unknown = [n for n in self.policies if n not in SPECS]
         if unknown or not self.policies or len(set(self.policies)) != len(self.policies):
             raise ValueError(f"--policies: expected distinct names from {list(SPECS)}, got {self.policies}")
-        if self.width % self.heads or self.width % 2:
-            raise ValueError(f"--width: expected an even multiple of --heads={self.heads}, got {self.width}")
+        try:  # the model's own checks (policy.PolicyConfig), named by the flags that set them
+            PolicyConfig(obs_dim=1, act_dim=1, objective=self.objective, width=self.width, heads=self.heads)
+        except ValueError as e:
+            name, message = str(e).split(": ", 1)
+            raise ValueError(f"{flag(name)}: {message.replace('heads=', '--heads=')}") from None
         if "scale" in self.study and self.width != Config.width and not self.quick:
             raise ValueError(f"--width: the scale study sets the width of each of its points; run it at the default "
                              f"{Config.width}, got {self.width}")

@@ -93,6 +93,11 @@ def evaluate(policy: NormalizedPolicy, task: str, seeds: list[int], n_exec: int 
     return out
 
 
+def evaluate_tasks(policy: NormalizedPolicy, tasks: list[str], seeds: list[int], **kwargs) -> dict[str, "Rollouts"]:
+    """`evaluate` on every task of `tasks`, the same episode seeds and settings: task -> Rollouts."""
+    return {t: evaluate(policy, t, seeds, **kwargs) for t in tasks}
+
+
 def record_episode(policy: NormalizedPolicy, task: str, seed: int, n_exec: int = 5, noise_seed: int = 0,
                    every: int = 3, make_env=toy_env.make) -> tuple[list[np.ndarray], bool]:
     """Rendered frames (H, W, 3) of one episode with fixed execution of n_exec actions, one every

@@ -48,7 +48,7 @@ from experiment.registry import (ABLATIONS, ATE_POLICIES, DENSE, DENSITY, MAX_HO
                                  SCALE_MOH, SINGLES, STUDY_NAMES, at_point, ate_label, dynamic_label, fixed_label,
                                  needs, regression_label, scale_policies, scale_points, seeds_of)
 from experiment.data import NormalizedPolicy
-from experiment.rollout import GATE_STEPS, evaluate, run_record
+from experiment.rollout import GATE_STEPS, evaluate, evaluate_tasks, run_record
 
 
 @dataclass
@@ -69,8 +69,8 @@ class StudyContext:
         evaluated once and shared by the studies (the result is deterministic)."""
         if (name, seed) not in self._fixed:
             policy = self.policy(name, seed)
-            self._fixed[name, seed] = {t: evaluate(policy, t, self.eval_seeds, n_exec=self.cfg.n_exec,
-                                                   noise_seed=seed) for t in self.tasks}
+            self._fixed[name, seed] = evaluate_tasks(policy, self.tasks, self.eval_seeds, n_exec=self.cfg.n_exec,
+                                                     noise_seed=seed)
         return self._fixed[name, seed]
 
     def success_runs(self, rows: list[tuple[str, str]]) -> list[dict]:
@@ -90,12 +90,12 @@ def study_dynamic(ctx: StudyContext) -> dict:
         policy = ctx.policy(DENSE, seed)
         hs = list(policy.horizons)
         for n_exec in (5, 10, 15):
-            res = ctx.fixed(DENSE, seed) if n_exec == cfg.n_exec else {
-                t: evaluate(policy, t, ctx.eval_seeds, n_exec=n_exec, noise_seed=seed) for t in ctx.tasks}
+            res = ctx.fixed(DENSE, seed) if n_exec == cfg.n_exec else evaluate_tasks(
+                policy, ctx.tasks, ctx.eval_seeds, n_exec=n_exec, noise_seed=seed)
             runs.append(run_record(fixed_label(DENSE, n_exec), cfg.objective, hs, "fixed", n_exec, None, seed, res))
         for r in cfg.dynamic_r:
             dyn = {"r": r, "n": cfg.dynamic_n, "m": cfg.dynamic_m}
-            res = {t: evaluate(policy, t, ctx.eval_seeds, dynamic=dyn, noise_seed=seed) for t in ctx.tasks}
+            res = evaluate_tasks(policy, ctx.tasks, ctx.eval_seeds, dynamic=dyn, noise_seed=seed)
             runs.append(run_record(dynamic_label(DENSE, r), cfg.objective, hs, "dynamic", cfg.dynamic_n, r,
                                    seed, res))
     ctx.figures.dynamic_figure(runs, ctx.path("fig_study_dynamic.png"))
@@ -154,8 +154,7 @@ def study_ate(ctx: StudyContext, alpha: float = 0.1, k: int = 2) -> dict:
             policy = ctx.policy(name, seed)
             hs = list(policy.horizons)
             runs.append(run_record(label, cfg.objective, hs, "fixed", cfg.n_exec, None, seed, ctx.fixed(name, seed)))
-            res = {t: evaluate(policy, t, ctx.eval_seeds, noise_seed=seed, ate={"alpha": alpha, "k": k})
-                   for t in ctx.tasks}
+            res = evaluate_tasks(policy, ctx.tasks, ctx.eval_seeds, noise_seed=seed, ate={"alpha": alpha, "k": k})
             runs.append(run_record(ate_label(label), cfg.objective, hs, "ate", 1, None, seed, res))
     order = [x for _, label in ATE_POLICIES for x in (label, ate_label(label))]
     runs.sort(key=lambda r: (order.index(r["name"]), r["seed"]))
@@ -167,7 +166,7 @@ def study_regression(ctx: StudyContext) -> dict:
     for seed in cfg.seeds:
         for name in REGRESSION_POLICIES:
             policy = ctx.policy(name, seed, "regression")
-            res = {t: evaluate(policy, t, ctx.eval_seeds, n_exec=cfg.n_exec, noise_seed=seed) for t in ctx.tasks}
+            res = evaluate_tasks(policy, ctx.tasks, ctx.eval_seeds, n_exec=cfg.n_exec, noise_seed=seed)
             runs.append(run_record(regression_label(name), "regression", list(policy.horizons), "fixed", cfg.n_exec,
                                    None, seed, res))
     return {"runs": runs}
@@ -237,7 +236,7 @@ SHARE_FIXED = ("dynamic", "ate", "ablations", "density", "max-horizon", "gate-we
 def _fixed_rollouts(trainer: training.Trainer, name: str, seed: int, tasks: tuple, eval_seeds: tuple) -> dict:
     """What StudyContext.fixed evaluates, in a worker: a trained policy on every task, fixed execution."""
     policy = trainer.normalized(name, seed)
-    return {t: evaluate(policy, t, list(eval_seeds), n_exec=trainer.cfg.n_exec, noise_seed=seed) for t in tasks}
+    return evaluate_tasks(policy, list(tasks), list(eval_seeds), n_exec=trainer.cfg.n_exec, noise_seed=seed)
 
 
 def run(cfg, tasks: list[str], eval_seeds: list[int], trainer: training.Trainer, path: Callable[[str], object],

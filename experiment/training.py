@@ -64,7 +64,7 @@ def train_policy(pcfg: PolicyConfig, obs: Tensor, chunks: Tensor, cfg, seed: int
                  partial: Partial | None = None) -> MoHPolicy:
     """AdamW on L = L_mix + L_ind + 1e-3 L_bal (Eq. 17) over random minibatches of normalized chunks.
 
-    obs (M, obs_dim), chunks (M, >= H, D); `cfg` is a `train_toy.Config`. Every rank draws the
+    obs (M, obs_dim), chunks (M, >= H, D); `cfg` is an `experiment.config.Config`. Every rank draws the
     same global batch (indices, flow noise and tau) from the seeded generator and trains on its
     own rows of it, so R ranks take exactly the steps one process takes on the whole batch (gate
     noise aside: it is drawn per rank). With `partial` (one process only), the state part-way is
@@ -179,7 +179,7 @@ def checkpoint_path(name: str, cfg, seed: int) -> Path:
 class Trainer:
     """Trains or loads the policies of one run, by name (see `get`)."""
 
-    cfg: object  # train_toy.Config
+    cfg: object  # experiment.config.Config
     specs: dict[str, dict]  # policy name -> PolicyConfig settings (at least the horizons)
     world: distributed.World = field(default_factory=distributed.World)
     log: Log = field(default_factory=Log)
@@ -300,11 +300,6 @@ class Trainer:
         spec = self.spec(name)
         cfg = for_objective(self.cfg, None, spec)
         return sum(spec["horizons"]) * cfg.train_steps * cfg.width
-
-    def pretrain(self, jobs: list[tuple[str, int, str | None]]) -> dict[tuple[str, int], float]:
-        """`pipeline` without follow-ups: train what has no checkpoint yet (`get` then loads it);
-        returns the training seconds of each (name, seed)."""
-        return self.pipeline(jobs, {})[0]
 
 
 def _in_worker(job):
