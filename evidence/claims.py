@@ -185,13 +185,14 @@ def _row(parts: list[tuple[str, str]], evidence: str = "—") -> dict:
     """A study claim's row from its parts (text, verdict): each part's verdict named where there
     are several, the claim's combined (`_combined`); "so_far" is the text without verdicts."""
     return {"ours": "; ".join(f"{t} ({v})" if len(parts) > 1 else t for t, v in parts),
-            "so_far": "; ".join(t for t, _ in parts), "verdict": _combined([v for _, v in parts]), "evidence": evidence}
+            "so_far": "; ".join(t for t, _ in parts), "verdict": _combined([v for _, v in parts]), "evidence": evidence,
+            "parts": parts}
 
 
 def interim(row: dict, status: str) -> dict:
     """A row whose planned seeds are not all in: what it has so far, and no verdict."""
     return {"ours": f"interim: {status}; so far: {row['so_far']}", "so_far": row["so_far"], "verdict": "interim",
-            "evidence": "—"}
+            "evidence": "—", "parts": row["parts"]}
 
 
 def study_claims(studies: dict, seeds=(), plan: dict | None = None) -> dict[str, dict]:
@@ -331,7 +332,7 @@ def maze_claims_markdown(result: dict | None, missing: list[str] = ()) -> str:
     lines += _default_lines(result, MAZE_TASKS)
     return ("\n".join(lines) + f"\n\nPointMaze Medium and Large, {cfg['episodes_per_task']} episodes per maze from "
             f"seed {cfg['eval_seed']}; C1a on the shorter maze, C1b on the longer, the rest on the average over the "
-            f"two; intervals over {_spread(cfg)} (`paired.py`); δ = {100 * paired.MARGIN:.0f} points, as the toy's.\n")
+            f"two; intervals over {_spread(cfg)} (`evidence/paired.py`); δ = {100 * paired.MARGIN:.0f} points, as the toy's.\n")
 
 
 def claims_markdown(result: dict, studies_results: list[dict] = ()) -> str:
@@ -359,18 +360,57 @@ def claims_markdown(result: dict, studies_results: list[dict] = ()) -> str:
 
     source = "; ".join([f"C1–C4: {_spread(cfg)}"] + [f"{', '.join(ids)}: {_group_spread(g)}" for ids, g in seeds_of])
     return ("\n".join(lines) + f"\n\n{cfg['episodes_per_task']} episodes per task from seed {cfg['eval_seed']}; "
-            f"intervals over {source} (`paired.py`); δ = {delta:.0f} points: **level** means the interval lies "
+            f"intervals over {source} (`evidence/paired.py`); δ = {delta:.0f} points: **level** means the interval lies "
             "inside ±δ (for C5's last part, equality is the claim)"
             + ("; **interim**: the row's planned training seeds are not all in, so no verdict is read yet"
                if any(row["verdict"] == "interim" for row in decided.values()) else "")
             + ". These are the pre-named primary comparisons; every other interval on the pages is exploratory.\n")
 
 
+# The short form of the Claims table (README): each claim in a few words and the rule its verdict uses.
+SHORT = {"C1a": "short horizon wins on the shortest task", "C1b": "long horizon wins on the longest task",
+         "C2": "MoH{10,20,30} beats the best single horizon", "C3": "dense MoH{3..30} beats MoH{10,20,30}",
+         "C4": "dynamic inference is not below H=30", "C4b": "dynamic inference beats a fixed prefix as long",
+         "C5": "the ablation order of Table ablation_fusion", "C6": "ATE hurts the longest task",
+         "C7": "the executed actions' error grows with H", "C8": "MoH helps π_reg too",
+         "C9": "(ours) MoH level with the best single H at every scale"}
+RULES = {"superior": "superiority", "non-inferior": "non-inferiority", "C5": "superiority, last part equivalence",
+         "C6": "superiority", "C7": "superiority (δ = 0)", "C8": "superiority", "C9": "non-inferiority"}
+
+
+def _short_ours(row: dict) -> str:
+    """A study row's result in a few words: a single part's number, or how its parts were read."""
+    parts = row["parts"]
+    if len(parts) == 1:
+        return parts[0][0].rsplit(": ", 1)[1]
+    counts = {v: sum(p[1] == v for p in parts) for v in paired.VERDICTS}
+    return f"{len(parts)} parts: " + ", ".join(f"{n} {v}" for v, n in counts.items() if n)
+
+
+def verdict_lines(result: dict, studies_results: list[dict] = ()) -> str:
+    """The Claims table in one short line per claim: claim, the paper's number, ours (a − b in
+    points with its 95 % interval, or how a claim of several parts was read), the verdict and the
+    rule it was read with. Every number from the same comparisons as `claims_markdown`."""
+    lines = ["| | claim | paper | ours, points [95 % interval] | verdict | rule |", "| --- " * 6 + "|"]
+    for row in default_claims(result):
+        lines.append(f"| {row['id']} | {SHORT[row['id']]} | {row['paper']} | {_pts(row)} on {row['task']} | "
+                     f"**{row['verdict']}** | {RULES[row['kind']]} |")
+    decided = {}
+    for group in studies_results:
+        decisive = group["config"].get("eval_seed") == DECISIVE_EVAL_SEED
+        decided.update(study_claims(group["studies"], group["config"]["seeds"], PLANNED_SEEDS if decisive else None))
+    for cid, _, study, paper in STUDY_CLAIMS:
+        row = decided.get(cid)
+        ours, verdict = (_short_ours(row), f"**{row['verdict']}**") if row else (f"needs `--study {study}`", "—")
+        lines.append(f"| {cid} | {SHORT[cid]} | {paper} | {ours} | {verdict} | {RULES[cid]} |")
+    return "\n".join(lines) + "\n"
+
+
 if __name__ == "__main__":
     import sys
 
     if len(sys.argv) < 2 or sys.argv[1] in ("-h", "--help"):
-        raise SystemExit("usage: python claims.py RESULTS_JSON [STUDIES_JSON ...]  (a default run's results.json "
+        raise SystemExit("usage: python -m evidence.claims RESULTS_JSON [STUDIES_JSON ...]  (a default run's results.json "
                          "and, for C5-C9, --study runs' with the same config and episodes, each deciding claims "
                          "of its own; prints the Claims table)")
     try:

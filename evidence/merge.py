@@ -12,8 +12,8 @@ combined; nothing here is the method.
 - `merge_tasks`: one result per maze (one task each) joined into one table whose average is over
   the mazes, for runs of the same config, episodes, seeds and code.
 
-    python ledger.py seeds OUT.json A.json B.json ...   # writes the merged results.json
-    python ledger.py tasks A.json B.json ...            # prints the joined tables (markdown)
+    python -m evidence.merge seeds OUT.json A.json B.json ...   # writes the merged results.json
+    python -m evidence.merge tasks A.json B.json ...            # prints the joined tables (markdown)
 """
 
 from __future__ import annotations
@@ -230,8 +230,8 @@ def tasks_markdown(results: list[tuple[str, dict]]) -> str:
 if __name__ == "__main__":
     import sys
 
-    usage = ("usage: python ledger.py seeds OUT.json A.json B.json ...  (merge disjoint training seeds)\n"
-             "       python ledger.py tasks A.json B.json ...           (one table over several mazes)")
+    usage = ("usage: python -m evidence.merge seeds OUT.json A.json B.json ...  (merge disjoint training seeds)\n"
+             "       python -m evidence.merge tasks A.json B.json ...           (one table over several mazes)")
     args = sys.argv[1:]
     if len(args) < 3 or args[0] not in ("seeds", "tasks") or (args[0] == "seeds" and len(args) < 4):
         raise SystemExit(usage)

@@ -12,6 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from evidence import claims, comparable, figures, learning_curve, merge, paired, scale_winners, study_tables, tables
+from experiment import registry
 from experiment.registry import needs
 from experiment.rollout import GATE_STEPS
 
@@ -36,7 +37,7 @@ def _batch_files(folder: str) -> list[Path]:
 
 def _merged_batches(folder: str, kind: str) -> dict | None:
     """The batches in `folder` (sS1-S2.json, of `kind` "runs" or "studies"), merged over their
-    training seeds as `python merge.py seeds` merges them; None when the folder holds none."""
+    training seeds as `python -m evidence.merge seeds` merges them; None when the folder holds none."""
 
     files = _batch_files(folder)
     if not files:
@@ -81,6 +82,50 @@ def decisive(part: str):
             return claims.claims_markdown(merged, _decisive_studies_merged(merged))
         return tables.default_run_markdown(merged)
     return make
+
+
+def decisive_verdicts() -> str:
+    """The Claims table of the decisive runs in one short line per claim (the README's)."""
+    merged = _decisive_merged()
+    return claims.verdict_lines(merged, _decisive_studies_merged(merged))
+
+
+def bottom_line() -> str:
+    """The README's bottom line, every number from the committed results: what MoH buys (C2, C3),
+    what it costs (results/perf/bench_moh-2.md), what made no difference (the balance loss and the
+    gate in the ablations, C4b), where it did not help (PointMaze's C2, C9 at W=128), the regime."""
+    merged = _decisive_merged()
+    rows = {r["id"]: r for r in claims.default_claims(merged)}
+    groups = {name: g for g in _decisive_studies_merged(merged) for name in g["studies"]}
+    abl = groups["ablations"]["studies"]["ablations"]["runs"]
+    full, no_bal, mean = (label for label, _ in registry.ABLATIONS[:0:-1][:3])  # C5's first three rows
+    bal, gate = (paired.compare(abl, a, b, list(abl[0]["outcomes"]), only=["average"])[0]
+                 for a, b in ((full, no_bal), (no_bal, mean)))
+    mazes, want = _decisive_mazes(), list(claims.MAZE_TASKS.values())
+    maze_runs, maze_tasks = merge.merge_tasks([(m, mazes[m]) for m in want])
+    maze = {r["id"]: r for r in claims.default_claims({"runs": maze_runs, "tasks": maze_tasks,
+                                                      "config": mazes[want[0]]["config"]}, claims.MAZE_TASKS)}["C2"]
+    scale = groups["scale"]["studies"]["scale"]["runs"]
+    best = claims.best_single_at(scale, "W=128")
+    (wide,) = paired.compare(scale, registry.at_point(registry.MOH3, "W=128"), registry.at_point(best, "W=128"),
+                             list(scale[0]["outcomes"]), only=["average"])
+    bench = {line.split("|")[1].strip(): line.split("|")[3].split("(")[0].strip()
+             for line in (ROOT / "results/perf/bench_moh-2.md").read_text().splitlines() if line.startswith("| optimizer")}
+    singles = [100 * sum(r["avg_success"] for r in merged["runs"] if r["name"] == h and r["execution"] == "fixed"
+                         and r["n_exec"] == merged["config"]["n_exec"]) / len(merged["config"]["seeds"])
+               for h in registry.SINGLES]
+    p = claims._pts
+    return (f"- **What MoH buys on the toy:** {rows['C2']['a']} beats the best single horizon ({rows['C2']['b']}) by "
+            f"{p(rows['C2'])} points (C2), and {rows['C3']['a']} adds {p(rows['C3'])} (C3).\n"
+            f"- **What it costs:** a pad-free training step takes {bench['optimizer step, MoH{10,20,30} pad-free']} a "
+            f"single horizon's for {{10, 20, 30}} and {bench['optimizer step, MoH{3..30} pad-free']} for {{3, …, 30}} "
+            "on 2 CPU cores, about the token ratio Σh/H.\n"
+            f"- **What made no difference:** the balance loss ({p(bal)}), the learned gate against average fusion "
+            f"({p(gate)}), and dynamic inference against a fixed prefix as long ({p(rows['C4b'])}, C4b).\n"
+            f"- **Where it did not help:** on PointMaze MoH{{10,20,30}} − {maze['b']} is {p(maze)}; at width 128 "
+            f"MoH{{10,20,30}} − {best} is {p(wide)} (C9).\n"
+            f"- **The regime:** 24,000 steps a policy, where the single horizons average "
+            f"{min(singles):.1f}–{max(singles):.1f} %, and were still gaining from 12,000 steps.\n")
 
 
 def decisive_gate() -> str:
@@ -271,6 +316,8 @@ SOURCES = {
     "training-levers": committed("perf/training_levers.md"),
     "timings": committed("perf/timings.md"),
     "decisive-claims": decisive("claims"),
+    "decisive-verdicts": decisive_verdicts,
+    "bottom-line": bottom_line,
     "decisive": decisive("tables"),
     "decisive-gate": decisive_gate,
     "decisive-studies": decisive_studies,
@@ -281,6 +328,7 @@ SOURCES = {
     "default-output": default_output,
 }
 """marker -> the function that makes its section's text from the committed results."""
+
 
 def scale_figure(path: Path | None = None) -> str:
     """C9's figure from results/decisive/studies-scale/, merged: the numbers it plots ("" before a batch)."""

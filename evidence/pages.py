@@ -6,9 +6,9 @@ least one table and no marker of its own: never a JSON file, an empty file or a 
 markers), changes every page that holds the marker or none of them, and refuses a page it could
 not write back as it found it (a symlink, a read-only file).
 
-    python pages.py MARKER FILE      # FILE: a run's results.md, claims.md or a table it printed
-    python pages.py --update         # remake every section of SOURCES and every figure of FIGURES (sections.py)
-    python pages.py --check          # which sections or figures differ from their results (the suite runs it)
+    python -m evidence.pages MARKER FILE      # FILE: a run's results.md, claims.md or a table it printed
+    python -m evidence.pages --update         # remake every section of SOURCES and every figure of FIGURES (page_sources.py)
+    python -m evidence.pages --check          # which sections or figures differ from their results (the suite runs it)
 """
 
 from __future__ import annotations
@@ -25,8 +25,9 @@ from evidence.page_sources import FIGURES, SOURCES
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def check_pasteable(text: str, source: str) -> str:
-    """`text` stripped, or ValueError with one line saying why it is not a markdown table block."""
+def check_pasteable(text: str, source: str, table: bool = True) -> str:
+    """`text` stripped, or ValueError with one line saying why it is not a markdown block (with
+    `table`, one that holds a table)."""
     text = text.strip()
     if not text:
         raise ValueError(f"{source}: is empty; pasting it would wipe the section")
@@ -34,7 +35,7 @@ def check_pasteable(text: str, source: str) -> str:
         raise ValueError(f"{source}: holds a marker comment itself; paste a run's results.md or claims.md")
     if text[0] in "{[":
         raise ValueError(f"{source}: looks like JSON; paste a run's results.md or claims.md, not its results.json")
-    if not re.search(r"^\|.*\|\s*$", text, re.M) or not re.search(r"^\|\s*-{3}", text, re.M):
+    if table and (not re.search(r"^\|.*\|\s*$", text, re.M) or not re.search(r"^\|\s*-{3}", text, re.M)):
         raise ValueError(f"{source}: holds no markdown table (expected rows like '| a | b |' under '| --- | --- |')")
     return text
 
@@ -96,6 +97,28 @@ def paste(marker: str, source: Path, root: str | Path = ROOT) -> list[Path]:
 # ---------------------------------------------------------------------------------------
 
 
+PROSE = ("bottom-line",)
+"""Sections of SOURCES that are sentences rather than a table."""
+
+
+def update(markers: list[str], root: str | Path = ROOT) -> dict[str, list[Path]]:
+    """Remake the sections of `markers` from the committed results, all or nothing: every section
+    is made and checked, and every page's new text staged, before any page is written (in one
+    `write_pages`). Returns marker -> the pages that hold it."""
+    unknown = [m for m in markers if m not in SOURCES]
+    if unknown:
+        raise ValueError(f"marker: unknown {unknown}; expected some of {list(SOURCES)}")
+    held, new = {}, {}
+    for marker in markers:
+        held[marker] = documents_with(marker, root)
+        if held[marker]:
+            text = check_pasteable(SOURCES[marker](), marker, table=marker not in PROSE)
+            for page in held[marker]:
+                new[page] = replaced(new.get(page, page.read_text()), marker, text, str(page))
+    write_pages(new)
+    return held
+
+
 def section(doc: str, marker: str) -> str:
     start, end = f"<!-- {marker}:start -->", f"<!-- {marker}:end -->"
     return doc.split(start, 1)[1].split(end, 1)[0].strip()
@@ -122,10 +145,7 @@ if __name__ == "__main__":
             print("\n".join(differ) if differ else "every section matches its committed results")
             raise SystemExit(1 if differ else 0)
         if args and args[0] == "--update":
-            for marker in args[1:] or list(SOURCES):
-                pages = documents_with(marker)
-                text = check_pasteable(SOURCES[marker](), marker) if pages else ""
-                write_pages({p: replaced(p.read_text(), marker, text, str(p)) for p in pages})
+            for marker, pages in update(args[1:] or list(SOURCES)).items():
                 print(f"{marker}: {', '.join(str(p.relative_to(ROOT)) for p in pages) or 'on no page'}")
             from evidence import figures
 
@@ -136,8 +156,8 @@ if __name__ == "__main__":
                 print(f"{name}: {'redrawn' if redraw else 'unchanged'}")
             raise SystemExit(0)
         if len(args) != 2:
-            raise SystemExit("usage: python pages.py MARKER FILE (pastes FILE between the markers on the pages that "
-                             "hold them); python pages.py --update [MARKER ...]; python pages.py --check")
+            raise SystemExit("usage: python -m evidence.pages MARKER FILE (pastes FILE between the markers on the pages that "
+                             "hold them); python -m evidence.pages --update [MARKER ...]; python -m evidence.pages --check")
         for page in paste(args[0], Path(args[1])):
             print(f"pasted {args[1]} into {page} ({args[0]})")
     except (ValueError, KeyError) as e:

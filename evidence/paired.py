@@ -282,7 +282,7 @@ if __name__ == "__main__":
 
     from evidence import comparable
 
-    usage = ("usage: python paired.py RESULTS_A NAME_A RESULTS_B NAME_B  (two results.json files, possibly the same, "
+    usage = ("usage: python -m evidence.paired RESULTS_A NAME_A RESULTS_B NAME_B  (two results.json files, possibly the same, "
              "evaluated on the same episodes, each FILE or FILE:STUDY for a study's runs; prints NAME_A - NAME_B per task)")
     if len(sys.argv) != 5:
         raise SystemExit(usage)

@@ -1,4 +1,4 @@
-"""Does the best single horizon move with scale? The scale study's second question (issue #28),
+"""Does the best single horizon move with scale? The scale study's second question,
 read as docs/results.md's prediction fixed it: per scale point, the best single horizon on a task
 against the worst on it, and whether the winner on `push-park` moves from one point to another.
 

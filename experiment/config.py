@@ -92,7 +92,7 @@ class Config:
     """Run these analyses instead of the default tables ("all": the paper's nine, not scale)."""
     scale_points: list[str] = field(default_factory=list)
     """The scale study's points to run, by label (default: all); a batch that fits a sitting, merged
-    with the other batches' points and seeds by `python ledger.py seeds`."""
+    with the other batches' points and seeds by `python -m evidence.merge seeds`."""
     preset: str = ""
     """A named training regime whose settings apply unless a flag overrides them: "plateau", the
     recipe of docs/benchmark.md, decision 4 (the Claims table's regime; "" keeps the fast default)."""

@@ -60,7 +60,7 @@ def test_paste_markers_come_in_pairs_and_never_nest(page):
 
 def test_every_section_made_from_committed_results_matches_them():
     """A table on a page whose results are in results/ is what those results make now
-    (`python pages.py --update` remakes them); a page its results no longer give fails here."""
+    (`python -m evidence.pages --update` remakes them); a page its results no longer give fails here."""
     from evidence import pages
 
     assert pages.stale(ROOT) == []

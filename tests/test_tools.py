@@ -148,7 +148,7 @@ def test_claims_refuses_an_empty_truncated_or_foreign_file_in_one_line(tmp_path,
 @pytest.mark.parametrize("args", [(), ("--help",), ("-h",)])
 def test_claims_without_a_file_or_asked_for_help_prints_its_usage_not_a_read_error(args):
     code, _, err = cli("-m", "evidence.claims", *args)
-    assert code != 0 and err.startswith("usage: python claims.py RESULTS_JSON") and "cannot read" not in err, err
+    assert code != 0 and err.startswith("usage: python -m evidence.claims RESULTS_JSON") and "cannot read" not in err, err
 
 
 def test_claims_refuses_files_in_the_wrong_places_and_runs_that_cannot_decide(runs, tmp_path):
