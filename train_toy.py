@@ -8,9 +8,9 @@ Inference"):
 
     config -> demonstrations -> dataset of chunks -> training -> evaluation -> report
 
-    python train_toy.py            # the default run (flow matching), about 5 minutes
+    python train_toy.py            # the demo (flow matching): its wall_s in docs/performance.md
     python train_toy.py --quick    # a smoke run through every code path, seconds
-    torchrun --standalone --nproc_per_node=2 train_toy.py   # data parallel (see distributed.py)
+    torchrun --standalone --nproc_per_node=2 train_toy.py   # data parallel (experiment/distributed.py)
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The paper's claims, one line each, decided by paired comparisons on the toy's results.
 
-Reading order: last, with `report.py`; nothing here is the method. Each claim of arXiv 2511.19433
+Reading order: after `paired.py`, with `tables.py`; nothing here is the method. Each claim of arXiv 2511.19433
 that the toy can test becomes a paired difference of success (`paired.py`) between two policies
 evaluated on the same episodes, with the direction the paper claims, the paper's own number, and
 a verdict read off the 95% interval against the margin delta (`paired.MARGIN`, fixed before the

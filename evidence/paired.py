@@ -30,7 +30,6 @@ MARGIN = 0.02
 """delta: two success rates within 2 points of each other are "level" (fixed 2026-12-15, docs/decisions.md)."""
 
 
-@functools.lru_cache(maxsize=None)
 def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     """The 95% Wilson score interval of a binomial proportion."""
     if n == 0:
@@ -41,6 +40,7 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
+@functools.lru_cache(maxsize=None)
 def t_quantile(p: float, df: float) -> float:
     """The p-quantile (p in (0.5, 1)) of Student's t with df > 0 degrees of freedom, by bisection on
     its CDF (Simpson's rule on the density; accurate to about 1e-6 for p <= 0.999)."""

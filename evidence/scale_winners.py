@@ -3,7 +3,7 @@ read as docs/results.md's prediction fixed it: per scale point, the best single 
 against the worst on it, and whether the winner on `push-park` moves from one point to another.
 
 Reading order: after `claims.py`, whose C9 row reads the study's first question (MoH against each
-point's best single horizon); `sections.py` pastes this module's table into docs/results.md.
+point's best single horizon); `page_sources.py` pastes this module's table into docs/results.md.
 Reads results only; nothing here trains or evaluates, so it is not part of the code fingerprint.
 """
 

@@ -140,8 +140,9 @@ def train_key(pcfg: PolicyConfig, cfg, seed: int, world_size: int = 1) -> dict:
 
 
 # ---------------------------------------------------------------------------------------
-# Each training seed's demonstrations
+# Each training seed's data (data.py builds it)
 # ---------------------------------------------------------------------------------------
+
 
 @dataclass
 class Dataset:

@@ -3,12 +3,17 @@ reader), the readers' one-line errors (`claims.py`, `paired.py`, `merge.py`), pa
 pages (`pages.py`) and what it pastes (`page_sources.py`), and a run's ownership of its output folder
 (`output_files.py`). Each test is one of the probes an adversarial user ran, named after the rule it pins."""
 
+import contextlib
 import copy
+import io
 import json
 import os
+import runpy
 import shutil
 import subprocess
 import sys
+import traceback
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -45,8 +50,30 @@ def runs(quick_runs):
 
 
 def cli(*args):
-    proc = subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=60)
-    return proc.returncode, proc.stdout, proc.stderr
+    """(exit code, stdout, stderr) of `python -m MODULE ARGS...`, run in this process as Python
+    runs a module's main (a SystemExit's message goes to stderr with code 1; any other exception
+    is a traceback), so each call does not pay for importing torch again."""
+    assert args[0] == "-m", args
+    out, err, code = io.StringIO(), io.StringIO(), 0
+    argv, cwd = sys.argv, os.getcwd()
+    try:
+        os.chdir(ROOT)
+        sys.argv = [args[1], *args[2:]]
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # runpy's note that the module is imported already
+            try:
+                runpy.run_module(args[1], run_name="__main__", alter_sys=True)
+            except SystemExit as e:
+                if isinstance(e.code, str):
+                    print(e.code, file=sys.stderr)
+                code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+            except Exception:  # noqa: BLE001 (as the interpreter would: a traceback, code 1)
+                traceback.print_exc()
+                code = 1
+    finally:
+        sys.argv = argv
+        os.chdir(cwd)
+    return code, out.getvalue(), err.getvalue()
 
 
 def one_line_error(code, err, *needles):
@@ -408,8 +435,9 @@ def test_the_study_page_says_how_many_seeds_each_comparison_pairs_when_rows_diff
     assert "over the 2 training seed(s) and the episodes" in even and "training seeds |" not in even
 
 
-def test_only_a_scale_result_from_its_own_commit_is_read_beside_default_runs_of_other_code(runs):
+def test_only_a_scale_result_from_its_own_commit_is_read_beside_default_runs_of_other_code(runs, monkeypatch):
     both = json.loads(runs["both"].read_text())
+    monkeypatch.setattr(comparable, "OWN_COMMIT", {"scale": [("abc1234", "1" * 16)]})  # code no rerun certified
 
     def moved(res, commit, fp):  # as if run from another commit, with other code
         return {**res, "provenance": {**res["provenance"], "commit": commit, "fingerprint": fp}}
