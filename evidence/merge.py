@@ -22,6 +22,7 @@ import numpy as np
 
 from evidence import claims, study_tables, tables
 from evidence import comparable
+from experiment import output_files
 from experiment.registry import SCALE_POINTS, at_point, scale_policies
 
 SUMMED = ("wall_seconds", "checkpoints_reused", "policies_trained")
@@ -239,7 +240,7 @@ if __name__ == "__main__":
         if args[0] == "seeds":
             out, files = args[1], args[2:]
             merged = merge_seeds([(f, comparable.load(f)) for f in files])
-            tables.write_json(out, merged)
+            output_files.write_json(out, merged)
             print(f"merged training seeds {merged['config']['seeds']} of {len(files)} files into {out}")
         else:
             print(tasks_markdown([(f, comparable.load(f, "runs")) for f in args[1:]]))

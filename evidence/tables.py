@@ -6,9 +6,6 @@ policies; columns: tasks and their average); every success cell carries its inte
 
 from __future__ import annotations
 
-import contextlib
-import math
-import time
 
 import numpy as np
 

@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-from torch import Tensor
 
 import toy_env
 from consensus import AdaptiveTemporalEnsemble, consensus_length

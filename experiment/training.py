@@ -27,7 +27,7 @@ from torch import Tensor
 import experts
 from experiment import distributed, provenance
 from experiment.checkpoints import CheckpointError, Partial, load_checkpoint, save_checkpoint
-from experiment.data import DEMO_SEED_STRIDE, NormalizedPolicy, demo_seed, normalized_dataset  # noqa: F401 (the API)
+from experiment.data import NormalizedPolicy, demo_seed, normalized_dataset
 from flow import sample_tau
 from moh import NonFiniteError
 from policy import MoHPolicy, PolicyConfig

@@ -238,6 +238,14 @@ def test_merged_seeds_equal_the_run_that_trained_them_together(runs):
     assert [m["seeds"] for m in merged["merged_from"]] == [[0], [1]]
 
 
+def test_the_merge_command_writes_the_merged_file_and_says_which_seeds(runs, tmp_path):
+    out = tmp_path / "merged.json"
+    code, stdout, err = cli("-m", "evidence.merge", "seeds", str(out), str(runs["zero"]), str(runs["one"]))
+    assert code == 0 and "merged training seeds [0, 1] of 2 files" in stdout, err
+    merged = comparable.load(out, "runs")
+    assert merged["runs"] == json.loads(runs["both"].read_text())["runs"]
+
+
 def test_merging_refuses_shared_seeds_other_fingerprints_and_other_configs(runs):
     zero, one = (json.loads(runs[k].read_text()) for k in ("zero", "one"))
     with pytest.raises(ValueError, match="^seeds: training seed 0 is in both"):
@@ -696,9 +704,6 @@ def test_a_sized_row_whose_seed_variance_is_estimated_at_zero_says_its_plan_can_
 def test_claims_read_studies_run_apart_each_on_its_own_seeds_and_never_one_claim_twice():
     """C6 from an `ate` batch of seeds 2-3 and C8 from a `regression` batch of seeds 4-6: the
     table decides both and its note names each claim's own seeds; two results deciding C6 are refused."""
-    from evidence import comparable
-    from experiment import provenance
-
     res = comparable.load(ROOT / "results/decisive/s0-1.json", "runs")
     rng = np.random.default_rng(0)
 

@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from evidence import study_tables
-from experiment import config, output_files, registry
+from experiment import config, data, output_files, registry
 import experts
 import toy_env
 import train_toy as tt
@@ -226,10 +226,10 @@ def test_each_training_seed_learns_from_its_own_demonstrations_and_seed_0_from_e
     zero, one = trainer.data(0), trainer.data(1)
     for task in toy_env.TASKS:
         assert [ep.seed for ep in zero.demos[task]] == [ep.seed for ep in experts.collect_demos(task, 2, seed=0)]
-        assert all(ep.seed >= training.DEMO_SEED_STRIDE for ep in one.demos[task])
+        assert all(ep.seed >= data.DEMO_SEED_STRIDE for ep in one.demos[task])
     assert not torch.equal(zero.stats["obs_mean"], one.stats["obs_mean"])
     key0, key1 = (training.train_key(PolicyConfig(obs_dim=1, act_dim=1), cfg, s) for s in (0, 1))
-    assert (key0["demo_seed"], key1["demo_seed"]) == (0, training.DEMO_SEED_STRIDE)
+    assert (key0["demo_seed"], key1["demo_seed"]) == (0, data.DEMO_SEED_STRIDE)
 
 
 def test_chunks_past_the_episode_end_repeat_the_last_action_relative_to_the_start():
