@@ -62,7 +62,57 @@ def load(path: str | Path, kind: str | None = None) -> dict:
         raise ValueError(f"{path}: holds --study results; expected a default run's results.json (with runs)")
     if kind == "studies" and "studies" not in result:
         raise ValueError(f"{path}: holds a default run's results; expected a --study run's results.json")
+    validate(result, str(path))
     return result
+
+
+def _runs_hold_what_they_say(runs: list, tasks: list, label: str, where: str) -> None:
+    keys = set()
+    for i, r in enumerate(runs):
+        name = f"{label}: {where}[{i}] ({r.get('name')!r}, seed {r.get('seed')})"
+        missing = [k for k in ("name", "seed", "execution", "outcomes", "success", "avg_success") if k not in r]
+        if missing:
+            raise ValueError(f"{name}: lacks {missing}")
+        key = (r["name"], r["seed"], r["execution"], r.get("r"), r.get("n_exec"))
+        if key in keys:
+            raise ValueError(f"{name}: a second run of the same policy, seed and execution")
+        keys.add(key)
+        if sorted(r["outcomes"]) != sorted(tasks):
+            raise ValueError(f"{name}: outcomes of tasks {sorted(r['outcomes'])}, the file's tasks are {sorted(tasks)}")
+        n = r.get("episodes_per_task")
+        for task, out in r["outcomes"].items():
+            if not isinstance(out, list) or any(o not in (0, 1) or isinstance(o, float) for o in out):
+                raise ValueError(f"{name}: outcomes.{task}: expected a list of 0 and 1")
+            if n is not None and len(out) != n:
+                raise ValueError(f"{name}: outcomes.{task}: {len(out)} episodes, the run says {n}")
+            if abs(r["success"].get(task, -1) - sum(out) / max(len(out), 1)) > 1e-9:
+                raise ValueError(f"{name}: success.{task} is {r['success'].get(task)}, its outcomes give "
+                                 f"{sum(out) / max(len(out), 1)}")
+        if abs(r["avg_success"] - sum(r["success"][t] for t in tasks) / len(tasks)) > 1e-9:
+            raise ValueError(f"{name}: avg_success is {r['avg_success']}, the mean of its tasks' success is not")
+
+
+def validate(result: dict, label: str = "results") -> None:
+    """ValueError with one line unless a results file holds what it says: its runs' seeds are its
+    config's (a study's a subset of them), their outcomes are 0/1 lists of the episodes they state,
+    each rate is its outcomes' mean, and no policy, seed and execution appears twice."""
+    cfg, tasks = result["config"], result.get("tasks")
+    seeds = cfg.get("seeds")
+    if not isinstance(seeds, list) or len(set(seeds)) != len(seeds):
+        raise ValueError(f"{label}: config.seeds: expected distinct training seeds, got {seeds!r}")
+    if not isinstance(tasks, list) or not tasks:
+        raise ValueError(f"{label}: tasks: expected the list of the run's tasks, got {tasks!r}")
+    if "runs" in result:
+        _runs_hold_what_they_say(result["runs"], tasks, label, "runs")
+        held = sorted({r["seed"] for r in result["runs"]})
+        if held != sorted(seeds):
+            raise ValueError(f"{label}: config.seeds says {seeds}, its runs hold training seeds {held}")
+    for study, rec in result.get("studies", {}).items():
+        if isinstance(rec, dict) and "runs" in rec:
+            _runs_hold_what_they_say(rec["runs"], tasks, label, f"studies.{study}.runs")
+            extra = sorted({r["seed"] for r in rec["runs"]} - set(seeds))
+            if extra:
+                raise ValueError(f"{label}: studies.{study}: runs of training seeds {extra} not in config.seeds {seeds}")
 
 
 # Fields added to results after some were committed, at the value those were run with.

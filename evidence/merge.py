@@ -18,6 +18,8 @@ combined; nothing here is the method.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from evidence import claims, study_tables, tables
@@ -239,6 +241,14 @@ if __name__ == "__main__":
     try:
         if args[0] == "seeds":
             out, files = args[1], args[2:]
+            resolved = [Path(f).resolve() for f in files]
+            if Path(out).resolve() in resolved:
+                raise ValueError(f"OUT: {out} is one of the files to merge; write the merge elsewhere")
+            texts = [Path(f).read_bytes() if Path(f).is_file() else None for f in files]
+            twice = [f for i, f in enumerate(files) if resolved[i] in resolved[:i]
+                     or (texts[i] is not None and texts[i] in texts[:i])]
+            if twice:
+                raise ValueError(f"files: {twice[0]} is given twice (the same file, or a copy of another input)")
             merged = merge_seeds([(f, comparable.load(f)) for f in files])
             output_files.write_json(out, merged)
             print(f"merged training seeds {merged['config']['seeds']} of {len(files)} files into {out}")

@@ -122,8 +122,8 @@ def bottom_line() -> str:
             "on 2 CPU cores, about the token ratio Σh/H.\n"
             f"- **What made no difference:** the balance loss ({p(bal)}), the learned gate against average fusion "
             f"({p(gate)}), and dynamic inference against a fixed prefix as long ({p(rows['C4b'])}, C4b).\n"
-            f"- **Where it did not help:** on PointMaze MoH{{10,20,30}} − {maze['b']} is {p(maze)}; at width 128 "
-            f"MoH{{10,20,30}} − {best} is {p(wide)} (C9).\n"
+            f"- **Where it did not help:** on PointMaze {maze['a']} − {maze['b']} is {p(maze)}; at width 128 "
+            f"{registry.MOH3} − {best} is {p(wide)} (C9).\n"
             f"- **The regime:** 24,000 steps a policy, where the single horizons average "
             f"{min(singles):.1f}–{max(singles):.1f} %, and were still gaining from 12,000 steps.\n")
 
@@ -235,7 +235,7 @@ def decisive_costs() -> str:
                             + (f"its own {own} policies a seed, {inside}{'; ' + besides if besides else ''} | — |"
                                if own else f"none of its own; {besides} | — |"))
                 continue
-            moh = [phases[k] for k in sorted(phases) if k.startswith("train MoH{3..30} seed")]
+            moh = [phases[k] for k in sorted(phases) if k.startswith(f"train {registry.DENSE} seed")]
             per_step = ", ".join(f"{s:,.0f} s ({1000 * s / cfg['train_steps']:.0f} ms a step)" for s in moh)
             reused = res.get("checkpoints_reused", 0)
             what = ("default runs" if folder == "results/decisive" else f"PointMaze {Path(folder).name}") + (f" ({reused} of {reused + res['policies_trained']} policies trained before it"

@@ -76,6 +76,15 @@ def cli(*args):
     return code, out.getvalue(), err.getvalue()
 
 
+def _retasked(res: dict, task: str) -> dict:
+    """`res` as if run on one task `task`: each run's reach outcomes become that task's (a file
+    that holds what it says, `comparable.validate`)."""
+    return {**res, "tasks": [task], "runs": [{**r, "outcomes": {task: r["outcomes"]["reach"]},
+                                              "success": {task: r["success"]["reach"]},
+                                              "avg_success": r["success"]["reach"],
+                                              "out_of_steps": {task: r["out_of_steps"]["reach"]}} for r in res["runs"]]}
+
+
 def one_line_error(code, err, *needles):
     assert code != 0 and err.startswith("error: ") and err.count("\n") == 1 and "Traceback" not in err, err
     for needle in needles:
@@ -185,7 +194,7 @@ def test_claims_refuses_files_in_the_wrong_places_and_runs_that_cannot_decide(ru
     one_line_error(*cli("-m", "evidence.claims", str(runs["zero"]), str(runs["zero"]))[::2], "expected a --study run")
     lacking = {**res, "runs": [r for r in res["runs"] if r["name"] != "H=20"]}
     one_line_error(*cli("-m", "evidence.claims", saved(tmp_path, "l.json", lacking))[::2], "lacks H=20")
-    maze = {**res, "tasks": ["UMaze"], "suite": "UMaze"}
+    maze = {**_retasked(res, "UMaze"), "suite": "UMaze"}
     one_line_error(*cli("-m", "evidence.claims", saved(tmp_path, "m.json", maze))[::2], "lacks task reach")
 
 
@@ -221,7 +230,7 @@ def test_an_undecided_row_without_any_difference_is_not_sized_and_c4_names_the_r
 def test_paired_refuses_an_empty_file_and_two_mazes_of_different_layouts(runs, tmp_path):
     one_line_error(*cli("-m", "evidence.paired", saved(tmp_path, "e.json", ""), "H=10", str(runs["zero"]), "H=10")[::2], "empty")
     res = json.loads(runs["zero"].read_text())
-    a = {**res, "suite": "UMaze-custom-aaaa", "suite_key": {"maze_map": [[1, 0]]}, "tasks": ["UMaze-custom-aaaa"]}
+    a = {**_retasked(res, "UMaze-custom-aaaa"), "suite": "UMaze-custom-aaaa", "suite_key": {"maze_map": [[1, 0]]}}
     b = {**a, "suite_key": {"maze_map": [[0, 1]]}}
     one_line_error(*cli("-m", "evidence.paired", saved(tmp_path, "a.json", a), "H=10", saved(tmp_path, "b.json", b), "H=10")[::2],
                    "suite_key")
@@ -851,3 +860,38 @@ def test_the_rollout_gif_shows_every_task_side_by_side_and_a_finished_episode_ho
             middle.append([rgb.getpixel((4 + 20, 2 * 14 + 20))[0], rgb.getpixel((4 + 44 + 20, 2 * 14 + 20))[0]])
     assert middle == [[10, 50], [200, 100], [200, 150], [200, 250]]
     assert not list(tmp_path.glob("*.tmp")), "no temporary file may be left behind"
+
+
+# -- a results file must hold what it says ----------------------------------------------------
+
+
+@pytest.mark.parametrize("tamper, message", [
+    (lambda r: r["config"].update(seeds=[4, 5]), "config.seeds says \\[4, 5\\], its runs hold training seeds \\[0, 1\\]"),
+    (lambda r: r["config"].update(seeds=[0, 0]), "config.seeds: expected distinct"),
+    (lambda r: r["runs"][0]["outcomes"][r["tasks"][0]].__setitem__(0, 2), "expected a list of 0 and 1"),
+    (lambda r: r["runs"][0]["outcomes"][r["tasks"][0]].append(1), "episodes, the run says"),
+    (lambda r: r["runs"][0]["success"].update({r["tasks"][0]: 0.5}), "its outcomes give"),
+    (lambda r: r["runs"][0].update(avg_success=0.123), "avg_success is 0.123"),
+    (lambda r: r["runs"].append(copy.deepcopy(r["runs"][0])), "a second run of the same policy"),
+    (lambda r: r["runs"][0].pop("outcomes"), "lacks \\['outcomes'\\]"),
+])
+def test_a_file_whose_runs_contradict_what_it_says_is_refused_in_one_line(runs, tmp_path, tamper, message):
+    res = json.loads(runs["both"].read_text())
+    tamper(res)
+    path = tmp_path / "t.json"
+    path.write_text(json.dumps(res))
+    with pytest.raises(ValueError, match=message):
+        comparable.load(path)
+    code, _, err = cli("-m", "evidence.merge", "seeds", str(tmp_path / "m.json"), str(path), str(runs["zero"]))
+    one_line_error(code, err)
+
+
+def test_a_merge_refuses_the_same_input_twice_a_copy_of_one_and_an_output_that_is_an_input(runs, tmp_path):
+    copy_of_zero = tmp_path / "copy.json"
+    shutil.copy(runs["zero"], copy_of_zero)
+    for args, needle in (((runs["zero"], runs["zero"]), "given twice"), ((runs["zero"], copy_of_zero), "given twice"),
+                         ((runs["one"], runs["zero"]), "is one of the files")):
+        out = runs["zero"] if needle == "is one of the files" else tmp_path / "m.json"
+        code, _, err = cli("-m", "evidence.merge", "seeds", str(out), *map(str, args))
+        one_line_error(code, err, needle)
+    assert json.loads(runs["zero"].read_text())["config"]["seeds"] == [0]  # the input was not overwritten
