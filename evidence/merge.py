@@ -250,7 +250,10 @@ if __name__ == "__main__":
             if twice:
                 raise ValueError(f"files: {twice[0]} is given twice (the same file, or a copy of another input)")
             merged = merge_seeds([(f, comparable.load(f)) for f in files])
-            output_files.write_json(out, merged)
+            try:
+                output_files.write_json(out, merged)
+            except OSError as e:
+                raise ValueError(f"OUT: cannot write {out} ({e.strerror or e})") from None
             print(f"merged training seeds {merged['config']['seeds']} of {len(files)} files into {out}")
         else:
             print(tasks_markdown([(f, comparable.load(f, "runs")) for f in args[1:]]))

@@ -895,3 +895,5 @@ def test_a_merge_refuses_the_same_input_twice_a_copy_of_one_and_an_output_that_i
         code, _, err = cli("-m", "evidence.merge", "seeds", str(out), *map(str, args))
         one_line_error(code, err, needle)
     assert json.loads(runs["zero"].read_text())["config"]["seeds"] == [0]  # the input was not overwritten
+    one_line_error(*cli("-m", "evidence.merge", "seeds", str(tmp_path), str(runs["zero"]), str(runs["one"]))[::2],
+                   "OUT: cannot write")  # a folder
