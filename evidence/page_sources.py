@@ -125,7 +125,8 @@ def bottom_line() -> str:
             f"- **Where it did not help:** on PointMaze {maze['a']} − {maze['b']} is {p(maze)}; at width 128 "
             f"{registry.MOH3} − {best} is {p(wide)} (C9).\n"
             f"- **The regime:** 24,000 steps a policy, where the single horizons average "
-            f"{min(singles):.1f}–{max(singles):.1f} %, and were still gaining from 12,000 steps.\n")
+            f"{min(singles):.1f}–{max(singles):.1f} %: the largest compute measured, not a plateau the learning curve "
+            "showed.\n")
 
 
 def decisive_gate() -> str:
