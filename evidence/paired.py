@@ -259,9 +259,9 @@ def plan_range(a, b, target: float = 0.02, **kwargs) -> tuple[tuple[int, int] | 
     return tuple(plan_for_half_width(a, b, target, seed_scale=f, **kwargs) for f in factors)
 
 
-def fixed_runs(results: dict, name: str, study: str | None = None) -> list[dict]:
-    """The fixed-execution runs called `name` in a results.json: its top-level runs, or those of
-    `study` in a `--study` run's file."""
+def named_runs(results: dict, name: str, study: str | None = None) -> list[dict]:
+    """The runs called `name` in a results.json, whatever their execution (fixed, dynamic, ATE):
+    its top-level runs, or those of `study` in a `--study` run's file; one per training seed."""
     if study is None:
         runs = results.get("runs")
         if runs is None:
@@ -271,9 +271,14 @@ def fixed_runs(results: dict, name: str, study: str | None = None) -> list[dict]
         if study not in results.get("studies", {}):
             raise ValueError(f"study: expected one of {sorted(results.get('studies', {}))}, got {study!r}")
         runs = results["studies"][study].get("runs", [])
-    chosen = [r for r in runs if r["name"] == name and r["execution"] == "fixed"]
+    chosen = [r for r in runs if r["name"] == name]
     if not chosen:
-        raise ValueError(f"name: expected one of {sorted({r['name'] for r in runs})}, got {name!r}")
+        raise ValueError(f"name: expected one of {sorted({r['name'] for r in runs})}, got {name!r} (quote each "
+                         "name in the shell, e.g. 'MoH{3..30}': bash expands braces)")
+    seeds = [r["seed"] for r in chosen]
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"name: {name!r} names more than one run of a training seed (executions "
+                         f"{sorted({r['execution'] for r in chosen})})")
     return chosen
 
 
@@ -294,7 +299,7 @@ if __name__ == "__main__":
         comparable.require_comparable(loaded, ("benchmark", "episodes", "seeds", "code"))
         tasks = loaded[0][1]["tasks"]
         runs = [{**r, "name": tag} for tag, (_, res), (_, study), name in zip("ab", loaded, specs, sys.argv[2:5:2])
-                for r in fixed_runs(res, name, study)]
+                for r in named_runs(res, name, study)]
         rows = compare(runs, "a", "b", tasks)
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None

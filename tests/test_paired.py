@@ -201,13 +201,15 @@ def test_a_plan_adds_episodes_where_the_episodes_are_the_noise():
         paired.plan_for_half_width(a[:1], b[:1])
 
 
-def test_runs_are_read_from_the_top_level_or_from_a_named_study():
+def test_runs_are_read_by_name_from_the_top_level_or_a_named_study_whatever_their_execution():
     run = {"name": "H=10", "execution": "fixed", "seed": 0, "outcomes": {"reach": [1, 0]}}
-    dynamic = {**run, "execution": "dynamic"}
-    top, study = {"runs": [run, dynamic]}, {"studies": {"regression": {"runs": [run, {**run, "name": "other"}]}}}
-    assert paired.fixed_runs(top, "H=10") == [run]
-    assert paired.fixed_runs(study, "H=10", "regression") == [run]
+    ate = {**run, "name": "baseline H=30 + ATE", "execution": "ate"}
+    dynamic = {**run, "name": "MoH{3..30} dynamic r=1.4", "execution": "dynamic"}
+    top, study = {"runs": [run, dynamic]}, {"studies": {"ate": {"runs": [run, ate, {**run, "name": "other"}]}}}
+    assert paired.named_runs(top, "H=10") == [run] and paired.named_runs(top, dynamic["name"]) == [dynamic]
+    assert paired.named_runs(study, "baseline H=30 + ATE", "ate") == [ate]
+    twice = {"runs": [run, {**run, "execution": "dynamic"}]}  # one name, two runs of seed 0
     for results, name, which, message in ((study, "H=10", None, "study"), (study, "H=10", "nope", "study"),
-                                          (top, "H=20", None, "name")):
+                                          (top, "H=20", None, "quote each name"), (twice, "H=10", None, "more than one")):
         with pytest.raises(ValueError, match=message):
-            paired.fixed_runs(results, name, which)
+            paired.named_runs(results, name, which)
