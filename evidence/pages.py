@@ -124,16 +124,42 @@ def section(doc: str, marker: str) -> str:
     return doc.split(start, 1)[1].split(end, 1)[0].strip()
 
 
+def marker_problems(root: str | Path = ROOT) -> list[str]:
+    """'page: marker ...' for every marker that is not one start followed by one end on its page,
+    and 'marker: on no page' for every section of SOURCES that no page holds."""
+    root, out = Path(root), []
+    for page in [root / "README.md", *sorted((root / "docs").glob("*.md"))]:
+        if not page.exists():
+            continue
+        tags = re.findall(r"<!-- ([\w.-]+):(start|end) -->", page.read_text())
+        for name in dict.fromkeys(n for n, _ in tags):
+            kinds = [k for n, k in tags if n == name]
+            if kinds != ["start", "end"]:
+                out.append(f"{page.relative_to(root)}: marker {name} is {' then '.join(kinds)}, expected one start "
+                           "then one end")
+    out += [f"{marker}: on no page" for marker in SOURCES if not documents_with(marker, root)]
+    return out
+
+
 def stale(root: str | Path = ROOT) -> list[str]:
-    """'page: marker' for every section that differs from what its results make now."""
-    out = []
-    for marker, make in SOURCES.items():
-        holders = documents_with(marker, root)
-        text = make().strip() if holders else ""
-        out += [f"{page.relative_to(root)}: {marker}" for page in holders if section(page.read_text(), marker) != text]
+    """'page: marker' for every section that differs from what its results make now, every marker
+    problem (`marker_problems`), and every figure whose numbers differ or that is not a readable PNG."""
     from evidence import figures
 
-    out += [f"{name}: figure" for name, make in FIGURES.items() if figures.plotted_data(Path(root) / name) != make()]
+    out = marker_problems(root)
+    broken = {line.split(": marker ")[0] for line in out if ": marker " in line}
+    for marker, make in SOURCES.items():
+        holders = [p for p in documents_with(marker, root) if str(p.relative_to(root)) not in broken]
+        text = make().strip() if holders else ""
+        out += [f"{page.relative_to(root)}: {marker}" for page in holders if section(page.read_text(), marker) != text]
+    for name, make in FIGURES.items():
+        try:
+            drawn = figures.plotted_data(Path(root) / name)
+        except (OSError, ValueError) as e:  # PIL's UnidentifiedImageError is an OSError
+            out.append(f"{name}: not a readable figure ({type(e).__name__})")
+            continue
+        if drawn != make():
+            out.append(f"{name}: figure")
     return out
 
 
@@ -149,8 +175,11 @@ if __name__ == "__main__":
                 print(f"{marker}: {', '.join(str(p.relative_to(ROOT)) for p in pages) or 'on no page'}")
             from evidence import figures
 
-            for name, make in FIGURES.items():  # a figure whose numbers changed, redrawn from the committed results
-                redraw = figures.plotted_data(ROOT / name) != make()
+            for name, make in FIGURES.items():  # a figure whose numbers changed (or unreadable), redrawn
+                try:
+                    redraw = figures.plotted_data(ROOT / name) != make()
+                except (OSError, ValueError):
+                    redraw = True
                 if redraw:
                     make(ROOT / name)
                 print(f"{name}: {'redrawn' if redraw else 'unchanged'}")

@@ -897,3 +897,22 @@ def test_a_merge_refuses_the_same_input_twice_a_copy_of_one_and_an_output_that_i
     assert json.loads(runs["zero"].read_text())["config"]["seeds"] == [0]  # the input was not overwritten
     one_line_error(*cli("-m", "evidence.merge", "seeds", str(tmp_path), str(runs["zero"]), str(runs["one"]))[::2],
                    "OUT: cannot write")  # a folder
+
+
+def test_check_fails_on_a_lost_or_doubled_marker_a_section_on_no_page_and_an_unreadable_figure(site, monkeypatch):
+    monkeypatch.setattr(pages, "SOURCES", {"t": lambda: "| old |\n| --- |"})
+    monkeypatch.setattr(pages, "FIGURES", {})
+    assert pages.stale(site) == []
+    text = (site / "docs/a.md").read_text()
+    (site / "docs/a.md").write_text(text.replace("<!-- t:start -->\n", ""))  # its start marker deleted
+    assert pages.stale(site) == ["docs/a.md: marker t is end, expected one start then one end"]
+    (site / "docs/a.md").write_text(text + text.replace("| old |", "| 99 |"))  # a second copy, another number
+    assert pages.stale(site) == ["docs/a.md: marker t is start then end then start then end, expected one start "
+                                 "then one end"]
+    (site / "docs/a.md").write_text(text)
+    monkeypatch.setattr(pages, "SOURCES", {"t": lambda: "| old |\n| --- |", "u": lambda: "| u |\n| --- |"})
+    assert pages.stale(site) == ["u: on no page"]
+    monkeypatch.setattr(pages, "SOURCES", {"t": lambda: "| old |\n| --- |"})
+    (site / "docs/f.png").write_text("not a picture")
+    monkeypatch.setattr(pages, "FIGURES", {"docs/f.png": lambda path=None: ""})
+    assert pages.stale(site) == ["docs/f.png: not a readable figure (UnidentifiedImageError)"]
