@@ -374,8 +374,9 @@ SHORT = {"C1a": "short horizon wins on the shortest task", "C1b": "long horizon 
          "C5": "the ablation order of Table ablation_fusion", "C6": "ATE hurts the longest task",
          "C7": "the executed actions' error grows with H", "C8": "MoH helps π_reg too",
          "C9": "(ours) MoH level with the best single H at every scale"}
-RULES = {"superior": "superiority", "non-inferior": "non-inferiority", "C5": "superiority, last part equivalence",
-         "C6": "superiority", "C7": "superiority (δ = 0)", "C8": "superiority", "C9": "non-inferiority"}
+RULE_OF_KIND = {"superior": "superiority", "non-inferior": "non-inferiority"}  # DEFAULT_CLAIMS' kinds
+STUDY_RULES = {"C5": "superiority, last part equivalence", "C6": "superiority", "C7": "superiority (δ = 0)",
+               "C8": "superiority", "C9": "non-inferiority"}
 
 
 def _short_ours(row: dict) -> str:
@@ -394,7 +395,7 @@ def verdict_lines(result: dict, studies_results: list[dict] = ()) -> str:
     lines = ["| | claim | paper | ours, points [95 % interval] | verdict | rule |", "| --- " * 6 + "|"]
     for row in default_claims(result):
         lines.append(f"| {row['id']} | {SHORT[row['id']]} | {row['paper']} | {_pts(row)} on {row['task']} | "
-                     f"**{row['verdict']}** | {RULES[row['kind']]} |")
+                     f"**{row['verdict']}** | {RULE_OF_KIND[row['kind']]} |")
     decided = {}
     for group in studies_results:
         decisive = group["config"].get("eval_seed") == DECISIVE_EVAL_SEED
@@ -402,7 +403,7 @@ def verdict_lines(result: dict, studies_results: list[dict] = ()) -> str:
     for cid, _, study, paper in STUDY_CLAIMS:
         row = decided.get(cid)
         ours, verdict = (_short_ours(row), f"**{row['verdict']}**") if row else (f"needs `--study {study}`", "—")
-        lines.append(f"| {cid} | {SHORT[cid]} | {paper} | {ours} | {verdict} | {RULES[cid]} |")
+        lines.append(f"| {cid} | {SHORT[cid]} | {paper} | {ours} | {verdict} | {STUDY_RULES[cid]} |")
     return "\n".join(lines) + "\n"
 
 

@@ -122,8 +122,8 @@ def bottom_line() -> str:
             "on 2 CPU cores, about the token ratio Σh/H.\n"
             f"- **What made no difference:** the balance loss ({p(bal)}), the learned gate against average fusion "
             f"({p(gate)}), and dynamic inference against a fixed prefix as long ({p(rows['C4b'])}, C4b).\n"
-            f"- **Where it did not help:** on PointMaze {maze['a']} − {maze['b']} is {p(maze)}; at width 128 "
-            f"{registry.MOH3} − {best} is {p(wide)} (C9).\n"
+            f"- **Where it showed no gain:** on PointMaze {maze['a']} − {maze['b']} is {p(maze)} ({maze['verdict']}); "
+            f"at width 128 {registry.MOH3} − {best} is {p(wide)} (C9's part, {paired.verdict(wide['ci95'], +1, 'non-inferior')}).\n"
             f"- **The regime:** 24,000 steps a policy, where the single horizons average "
             f"{min(singles):.1f}–{max(singles):.1f} %: the largest compute measured, not a plateau the learning curve "
             "showed.\n")

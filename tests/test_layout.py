@@ -60,10 +60,13 @@ def layer(name: str) -> str:
     return name.split(".")[0] if "." in name or name in ("experiment", "evidence") else name
 
 
-def floors(mods: dict[str, Path]) -> dict[str, int]:
+def import_graph(mods: dict[str, Path]) -> dict[str, set[str]]:
+    return {m: project_imports(m, mods) for m in mods}
+
+
+def floors(graph: dict[str, set[str]]) -> dict[str, int]:
     """Each module's floor: 0 for one that imports none of the project, else one above its highest
     import. A cycle has no floors: ValueError naming its modules."""
-    graph = {m: project_imports(m, mods) for m in mods}
     floor: dict[str, int] = {}
     while len(floor) < len(graph):
         ready = [m for m in graph if m not in floor and graph[m] <= set(floor)]
@@ -84,7 +87,7 @@ def test_the_top_level_holds_the_method_the_toy_and_the_script_only():
 
 
 def test_the_project_imports_have_no_cycle():
-    floors(MODS)
+    floors(import_graph(MODS))
 
 
 @pytest.mark.parametrize("name", sorted(m for m in MODS if layer(m) in ("method", "toy")))
@@ -115,17 +118,11 @@ def test_nothing_reaches_into_benchmarks_or_tests_or_edits_the_import_path(name)
 
 def test_a_cycle_is_found_and_named():
     """The checker itself: two modules importing each other have no floors."""
-    fake = {"a": ROOT / "moh.py", "b": ROOT / "flow.py"}
-    graph = {"a": {"b"}, "b": {"a"}}
+    assert floors({"a": {"b"}, "b": set()}) == {"a": 1, "b": 0}
     with pytest.raises(ValueError, match=r"cycle among \['a', 'b'\]"):
-        real = globals()["project_imports"]
-        try:
-            globals()["project_imports"] = lambda name, mods: graph[name]
-            floors(fake)
-        finally:
-            globals()["project_imports"] = real
+        floors({"a": {"b"}, "b": {"a"}, "c": set()})
 
 
 if __name__ == "__main__":
-    for mod, fl in sorted(floors(MODS).items(), key=lambda kv: (kv[1], kv[0])):
+    for mod, fl in sorted(floors(import_graph(MODS)).items(), key=lambda kv: (kv[1], kv[0])):
         print(f"floor {fl:2d}  {mod:28s} <- {', '.join(sorted(project_imports(mod, MODS))) or '-'}")

@@ -113,3 +113,21 @@ def test_the_gate_table_gives_each_task_a_distribution_over_the_policys_horizons
                 and "---" not in line]
         assert len(rows) == 5 and all(len(r) == n + 1 for r in rows)
         assert all(abs(sum(float(c) for c in r[1:]) - 100) <= 0.05 * n for r in rows)
+
+
+def test_the_short_claims_table_gives_each_claim_the_verdict_of_the_full_one_in_short_cells():
+    """README's one line per claim (`claims.verdict_lines`) reads the same comparisons as the full
+    Claims table of docs/results.md: the same claims, the same verdict each, no cell past ~80 characters."""
+    from evidence import claims, page_sources
+
+    merged = page_sources._decisive_merged()
+    studies = page_sources._decisive_studies_merged(merged)
+
+    def verdicts(table):
+        rows = [line.split(" | ") for line in table.splitlines() if line.startswith("| C")]
+        return {r[0].strip("| "): next(c for c in r if c.startswith("**")) for r in rows}, rows
+
+    short, rows = verdicts(claims.verdict_lines(merged, studies))
+    full, _ = verdicts(claims.claims_markdown(merged, studies))
+    assert short == full and len(short) == 11
+    assert max(len(c) for r in rows for c in r) <= 80
