@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # The decisive runs of docs/decisions.md ("The decisive runs"): batches of training seeds, each
 # trained and evaluated from one git worktree of one commit, so that every batch has the same code
-# fingerprint and ledger.py merges them. Checkpoints and outputs go to this checkout's runs/.
+# fingerprint and `python -m evidence.merge seeds` merges them. Checkpoints and outputs go to this checkout's runs/.
 #
 #   git worktree add /tmp/decisive 0452275          # the commit of results/decisive/s0-1.json
 #   benchmarks/decisive.sh /tmp/decisive "2 3" "4 5"  # then copy runs/decisive-sS1-S2/results.json to
-#                                                     # results/decisive/sS1-S2.json and run pages.py --update
+#                                                     # results/decisive/sS1-S2.json; python -m evidence.pages --update
 #
 # With STUDY set, each batch runs those studies instead (`--study $STUDY`), reusing the default
 # batches' checkpoints where a study needs a default policy, into runs/decisive-STUDY-sS1-S2
@@ -21,12 +21,15 @@
 #
 #   MAZE=Medium benchmarks/decisive.sh /tmp/decisive "0 1" "2 3" "4"
 #
-# With STUDY=scale and POINTS set (labels of scale.SCALE_POINTS joined by '|'), each batch runs those
+# With STUDY=scale and POINTS set (labels of registry.SCALE_POINTS joined by '|'), each batch runs those
 # scale points only (`--scale-points`), into runs/decisive-scale-sS1-S2-SLUG (SLUG: the labels'
 # letters and digits), copied to results/decisive/studies-scale/sS1-S2-SLUG.json; batches of points
-# and seeds merge like batches of seeds (ledger.merge_scale):
+# and seeds merge like batches of seeds (merge.merge_scale):
 #
 #   STUDY=scale POINTS="W=16|W=32|W=64|W=32, 1/3 steps" benchmarks/decisive.sh /tmp/scale "0" "1"
+#
+# PRESET (default plateau, the 24,000-step recipe's name in the pinned commits these batches run
+# from; a worktree of a commit from 2026-12-22 on calls it 24000-steps) is the --preset passed.
 #
 # A batch that is killed goes on when rerun: from the checkpoints of the policies it finished, and,
 # from a worktree of a commit with checkpoints.Partial (docs/decisions.md, "The twice-the-steps point
@@ -51,12 +54,12 @@ for batch in "$@"; do
   log=$root/runs/$name.log; n=1  # a rerun keeps the earlier logs (NAME.log.1, .2, ...): a resumed
   while [ -e "$log.$n" ]; do n=$((n + 1)); done  # batch's segments each say what they did and cost
   if [ -e "$log" ]; then mv "$log" "$log.$n"; fi
-  (cd "$wt" && "$root/.venv/bin/python" "${script[@]}" --preset plateau "${study[@]}" --seeds $batch \
+  (cd "$wt" && "$root/.venv/bin/python" "${script[@]}" --preset "${PRESET:-plateau}" "${study[@]}" --seeds $batch \
      --eval-seed 300000 --episodes-per-task 200 --ckpt-dir "$ckpt" \
      --out "$root/runs/$name") > "$log" 2>&1
 done
 # Landing a batch that resumed: every segment's log, in order, goes beside its results file, so that
-# its cost row says it resumed (`sections._runs_of`; the file's own wall time is its last segment's):
+# its cost row says it resumed (`page_sources._runs_of`; the file's own wall time is its last segment's):
 #
 #   cat $(ls runs/NAME.log.* | sort -t. -k3 -n) runs/NAME.log > results/decisive/studies-scale/sS-SLUG.log
 #

@@ -313,7 +313,7 @@ def _group_spread(group: dict) -> str:
 
 
 # PointMaze's Claims table (fixed 2026-12-18, before any maze run of the plateau recipe; docs/decisions.md):
-# C1-C4 on Medium and Large joined (`ledger.merge_tasks`), C1a on the shorter maze, C1b on the longer,
+# C1-C4 on Medium and Large joined (`merge.merge_tasks`), C1a on the shorter maze, C1b on the longer,
 # C2-C4b on the average over the two mazes.
 MAZE_TASKS = {"reach": "Medium", "push-park": "Large"}
 

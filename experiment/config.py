@@ -94,7 +94,7 @@ class Config:
     """The scale study's points to run, by label (default: all); a batch that fits a sitting, merged
     with the other batches' points and seeds by `python -m evidence.merge seeds`."""
     preset: str = ""
-    """A named training regime whose settings apply unless a flag overrides them: "plateau", the
+    """A named training regime whose settings apply unless a flag overrides them: "24000-steps", the
     recipe of docs/benchmark.md, decision 4 (the Claims table's regime; "" keeps the fast default)."""
 
     def __post_init__(self):
@@ -143,6 +143,9 @@ class Config:
                                   or not set(self.scale_points) <= set(labels)):
             raise ValueError(f"--scale-points: expected distinct labels from {labels} with --study scale, "
                              f"got {self.scale_points}")
+        if self.preset in RENAMED:
+            raise ValueError(f"--preset: {self.preset!r} is now {RENAMED[self.preset]!r} (named for its steps: "
+                             "docs/benchmark.md, decision 4, showed no plateau)")
         if self.preset not in ("", *PRESETS):
             raise ValueError(f"--preset: expected one of {list(PRESETS)}, got {self.preset!r}")
         shortest = min(SPECS[n]["horizons"][-1] for n in self.policy_names())
@@ -165,7 +168,8 @@ class Config:
 
 QUICK = dict(demos_per_task=3, episodes_per_task=3, width=16, depth=1, heads=2, flow_steps=2, train_steps=12,
              batch_size=16, warmup_steps=2, dynamic_r=[1.0, 1.4], film_every=12)
-PRESETS = {"plateau": dict(train_steps=24_000)}  # docs/benchmark.md, decision 4 (the largest compute measured)
+PRESETS = {"24000-steps": dict(train_steps=24_000)}  # docs/benchmark.md, decision 4 (the largest compute measured)
+RENAMED = {"plateau": "24000-steps"}  # until 2026-12-22; 24,000 steps is no plateau the learning curve showed
 
 
 def parse_config(argv: list[str] | None = None, description: str = "") -> Config:

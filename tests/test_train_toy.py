@@ -275,10 +275,16 @@ def test_quick_overrides_defaults_but_not_explicit_flags():
 
 
 def test_quick_with_a_preset_is_an_error_not_a_full_size_run():
-    """The plateau preset's 24,000 steps used to win over --quick's, so a "smoke run" trained for an hour."""
-    with pytest.raises(ValueError, match="^--preset: 'plateau' sets full-size settings .* use one of --quick and --preset"):
-        tt.parse_config(["--quick", "--preset", "plateau"])
-    assert tt.parse_config(["--preset", "plateau"]).train_steps == config.PRESETS["plateau"]["train_steps"]
+    """The 24,000-step preset used to win over --quick's steps, so a "smoke run" trained for an hour."""
+    with pytest.raises(ValueError, match="^--preset: '24000-steps' sets full-size settings .* use one of --quick and --preset"):
+        tt.parse_config(["--quick", "--preset", "24000-steps"])
+    assert tt.parse_config(["--preset", "24000-steps"]).train_steps == config.PRESETS["24000-steps"]["train_steps"]
+
+
+def test_the_preset_once_called_plateau_is_refused_by_that_name_with_its_new_one():
+    """24,000 steps is the largest compute the learning curve measured, not a plateau it showed."""
+    with pytest.raises(ValueError, match="^--preset: 'plateau' is now '24000-steps'"):
+        tt.parse_config(["--preset", "plateau"])
 
 
 def test_every_study_runs_in_quick_mode_and_writes_its_table(all_studies_run):
