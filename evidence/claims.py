@@ -15,12 +15,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from evidence import paired
-from evidence import comparable
+from evidence import comparable, family, paired
 from experiment.registry import (ABLATIONS, ATE_POLICIES, DENSE, H10, H20, H30, MATCHED, MOH3, REGRESSION_POLICIES,
                                  SCALE_SINGLES, TWICE_SEEDS, at_point, ate_label, regression_label)
 
 BASELINE = H30
+CEILING = "uninformative (ceiling)"
+"""The verdict of a claim read on a task where both of its policies are at a ceiling or a floor
+(`paired.at_ceiling`) and the interval is level or undecided: the task cannot tell."""
 ATE_BASELINE = ATE_POLICIES[0][1]  # "baseline H=30": the temporal-ensemble study's label of H=30
 
 # (id, claim, a, b, task, claimed sign of a - b, kind of claim, the paper's number). C1-C4 come from
@@ -113,9 +115,11 @@ def _best_single(runs: list[dict], n_exec: int) -> str:
     return max(sorted(singles), key=lambda n: np.mean([r["avg_success"] for r in runs if r["name"] == n]))
 
 
-def default_claims(result: dict, task_of: dict | None = None) -> list[dict]:
+def default_claims(result: dict, task_of: dict | None = None, primary: bool = True) -> list[dict]:
     """C1-C4 decided on a default run's results.json (any number of training seeds); `task_of`
-    maps the toy's tasks that C1 names to this benchmark's (the mazes: `MAZE_TASKS`)."""
+    maps the toy's tasks that C1 names to this benchmark's (the mazes: `MAZE_TASKS`). Each row's
+    "family" is its family-wise verdict (`family.adjust`) if it is one of `family.FAMILY` and
+    `primary` (the toy's table; the mazes are secondary), else None."""
     runs, tasks, rows, n_exec = result["runs"], result["tasks"], [], result["config"]["n_exec"]
     dynamic = [r for r in runs if r["execution"] == "dynamic"]
     throughput = lambda name: np.mean([r["throughput"] for r in runs if r["name"] == name])  # noqa: E731
@@ -128,9 +132,26 @@ def default_claims(result: dict, task_of: dict | None = None) -> list[dict]:
             claim = f"{claim} (throughput {throughput(a):.1f} against {throughput(b):.0f})"
         task = (task_of or {}).get(task, task)
         (c,) = paired.compare(runs, a, b, tasks, only=[task])
+        verdict = paired.verdict(c["ci95"], sign, kind)
+        ceiling = task != "average" and paired.at_ceiling(runs, (a, b), task)
+        if ceiling and verdict in ("level", "undecided"):  # no room for the claimed difference to show
+            verdict = CEILING
         rows.append({"id": cid, "claim": claim, "paper": paper, "kind": kind, "sign": sign, **c,
-                     "verdict": paired.verdict(c["ci95"], sign, kind)})
+                     "verdict": verdict, "ceiling": ceiling})
+
+    adjusted = family.adjust(rows, lambda row: _outcomes_of(result, row)) if primary else {}
+    for row in rows:
+        row["family"] = adjusted.get(row["id"])  # None: a secondary row
     return rows
+
+
+def _outcomes_of(result: dict, row: dict):
+    """A claim row's outcomes (a, b), (S, E, T) on the average or (S, E) on its task."""
+    runs, tasks = result["runs"], result["tasks"]
+    (_, oa), (_, ob) = paired.outcomes(runs, row["a"], tasks), paired.outcomes(runs, row["b"], tasks)
+    if row["task"] == "average":
+        return oa, ob
+    return oa[..., tasks.index(row["task"])], ob[..., tasks.index(row["task"])]
 
 
 def evidence_needed(runs: list[dict], tasks: list[str], row: dict, half_width: float = paired.MARGIN / 2) -> str:
@@ -279,17 +300,27 @@ def best_single_at(runs: list[dict], point: str) -> str:
     return max(singles, key=lambda h: np.mean([r["avg_success"] for r in runs if r["name"] == at_point(h, point)]))
 
 
-def _header() -> list[str]:
-    return ["| | claim | paper | ours: a − b, points [95% interval] | verdict | seeds for ±"
-            f"{100 * paired.MARGIN / 2:.0f} point |", "| --- | --- | --- | --- | --- | --- |"]
+def _header(family_column: bool = True) -> list[str]:
+    fam = [f"family-wise ({', '.join(family.FAMILY)}, Holm)"] if family_column else []
+    cols = ["", "claim", "paper", "ours: a − b, points [95% interval]", "verdict", *fam,
+            f"seeds for ±{100 * paired.MARGIN / 2:.0f} point"]
+    return ["| " + " | ".join(cols) + " |", "| " + " | ".join(["---"] * len(cols)) + " |"]
 
 
-def _default_lines(result: dict, task_of: dict | None = None) -> list[str]:
+def family_cell(row: dict | None) -> str:
+    """A row's family-wise verdict with Holm's adjusted p, or "secondary" for a row outside the family."""
+    if row is None:
+        return "secondary"
+    return f"**{row['verdict']}** (Holm p = {row['p_holm']:.3f})"
+
+
+def _default_lines(result: dict, task_of: dict | None = None, primary: bool = True) -> list[str]:
     out = []
-    for row in default_claims(result, task_of):
-        ours = f"{row['a']} − {row['b']} on {row['task']}: {_pts(row)}"
-        out.append(f"| {row['id']} | {row['claim']} | {row['paper']} | {ours} | **{row['verdict']}** | "
-                   f"{evidence_needed(result['runs'], result['tasks'], row)} |")
+    for row in default_claims(result, task_of, primary):
+        ours = f"{row['a']} − {row['b']} on {row['task']}: {_pts(row)}" + (" ‡" if row["ceiling"] else "")
+        fam = [family_cell(row["family"])] if primary else []
+        out.append("| " + " | ".join([row["id"], row["claim"], row["paper"], ours, f"**{row['verdict']}**", *fam,
+                                      evidence_needed(result["runs"], result["tasks"], row)]) + " |")
     return out
 
 
@@ -321,7 +352,7 @@ MAZE_TASKS = {"reach": "Medium", "push-park": "Large"}
 def maze_claims_markdown(result: dict | None, missing: list[str] = ()) -> str:
     """C1-C4 on PointMaze: `result` holds Medium and Large joined (runs, tasks, config); None with
     `missing` (what is not in yet: a maze folder, and what it holds) gives the table as one row saying so."""
-    lines = _header()
+    lines = _header(family_column=False)
     if result is None:
         lines.append("| C1–C4 | the toy's C1a–C4b, C1a on Medium and C1b on Large | as the toy's | not read yet | — | — |")
         return ("\n".join(lines) + "\n\nPointMaze Medium and Large, read once both hold their planned training seeds; "
@@ -329,7 +360,7 @@ def maze_claims_markdown(result: dict | None, missing: list[str] = ()) -> str:
     if sorted(result["tasks"]) != sorted(MAZE_TASKS.values()):
         raise ValueError(f"result: expected the mazes {sorted(MAZE_TASKS.values())} joined, got tasks {result['tasks']}")
     cfg = result["config"]
-    lines += _default_lines(result, MAZE_TASKS)
+    lines += _default_lines(result, MAZE_TASKS, primary=False)
     return ("\n".join(lines) + f"\n\nPointMaze Medium and Large, {cfg['episodes_per_task']} episodes per maze from "
             f"seed {cfg['eval_seed']}; C1a on the shorter maze, C1b on the longer, the rest on the average over the "
             f"two; intervals over {_spread(cfg)} (`evidence/paired.py`); δ = {100 * paired.MARGIN:.0f} points, as the toy's.\n")
@@ -354,9 +385,9 @@ def claims_markdown(result: dict, studies_results: list[dict] = ()) -> str:
     lines = _header() + _default_lines(result)
     for cid, claim, study, paper in STUDY_CLAIMS:
         row = decided.get(cid)
-        lines.append(f"| {cid} | {claim} | {paper} | {row['ours']} | **{row['verdict']}** | {row.get('evidence', '—')} |"
-                     if row else
-                     f"| {cid} | {claim} | {paper} | not decided by this run: `--study {study}` | — | — |")
+        lines.append(f"| {cid} | {claim} | {paper} | {row['ours']} | **{row['verdict']}** | secondary | "
+                     f"{row.get('evidence', '—')} |" if row else
+                     f"| {cid} | {claim} | {paper} | not decided by this run: `--study {study}` | — | secondary | — |")
 
     source = "; ".join([f"C1–C4: {_spread(cfg)}"] + [f"{', '.join(ids)}: {_group_spread(g)}" for ids, g in seeds_of])
     return ("\n".join(lines) + f"\n\n{cfg['episodes_per_task']} episodes per task from seed {cfg['eval_seed']}; "
@@ -364,7 +395,32 @@ def claims_markdown(result: dict, studies_results: list[dict] = ()) -> str:
             "inside ±δ (for C5's last part, equality is the claim)"
             + ("; **interim**: the row's planned training seeds are not all in, so no verdict is read yet"
                if any(row["verdict"] == "interim" for row in decided.values()) else "")
-            + ". These are the pre-named primary comparisons; every other interval on the pages is exploratory.\n")
+            + (f"; ‡ both policies at ≥ {100 * paired.CEILING:.0f} % (or ≤ {100 - 100 * paired.CEILING:.0f} %) on the "
+               f"task, a ceiling: a level or undecided interval there reads **{CEILING}**"
+               if any(row["ceiling"] for row in default_claims(result)) else "")
+            + f". The family-wise column reads {', '.join(family.FAMILY)} together by Holm's step-down at "
+            f"{100 * (1 - family.ALPHA):.0f} % family-wise (docs/decisions.md, \"The primary family\"); every other "
+            "row is secondary, read at its own 95 %, and every other interval on the pages is exploratory.\n")
+
+
+def family_markdown(result: dict) -> str:
+    """The primary family's step-down on a default run: each row's raw 95 % interval and verdict,
+    its decision p, the confidence its family verdict was read at, Holm's adjusted p and that
+    verdict; then, as a check on the choice of family, the same step-down over all of C1a-C4b."""
+    rows = default_claims(result)
+    lines = ["| | ours, points [95% interval] | verdict at 95 % | decision p | read at | Holm p | family-wise |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for row in (r for r in rows if r["family"]):
+        f = row["family"]
+        at = "—" if f["confidence"] is None else f"{100 * f['confidence']:.1f} %"
+        lines.append(f"| {row['id']} | {_pts(row)} | {row['verdict']} | {f['p']:.4f} | {at} | {f['p_holm']:.4f} | "
+                     f"**{f['verdict']}** |")
+    wide = family.adjust(rows, lambda r: _outcomes_of(result, r), names=[r["id"] for r in rows])
+    ceiling = {r["id"] for r in rows if r["ceiling"]}
+    shown = lambda cid, v: CEILING if cid in ceiling and v in ("level", "undecided") else v  # noqa: E731
+    check = ", ".join(f"{cid} {shown(cid, v['verdict'])} (Holm p = {v['p_holm']:.3f})" for cid, v in wide.items())
+    return ("\n".join(lines) + f"\n\nThe same step-down over all {len(rows)} rows C1a–C4b, a larger family than the one "
+            f"named: {check}.\n")
 
 
 # The short form of the Claims table (README): each claim in a few words and the rule its verdict uses.
@@ -392,10 +448,11 @@ def verdict_lines(result: dict, studies_results: list[dict] = ()) -> str:
     """The Claims table in one short line per claim: claim, the paper's number, ours (a − b in
     points with its 95 % interval, or how a claim of several parts was read), the verdict and the
     rule it was read with. Every number from the same comparisons as `claims_markdown`."""
-    lines = ["| | claim | paper | ours, points [95 % interval] | verdict | rule |", "| --- " * 6 + "|"]
+    lines = ["| | claim | paper | ours, points [95 % interval] | verdict | family-wise | rule |", "| --- " * 7 + "|"]
     for row in default_claims(result):
-        lines.append(f"| {row['id']} | {SHORT[row['id']]} | {row['paper']} | {_pts(row)} on {row['task']} | "
-                     f"**{row['verdict']}** | {RULE_OF_KIND[row['kind']]} |")
+        fam = "secondary" if row["family"] is None else f"**{row['family']['verdict']}**"
+        lines.append(f"| {row['id']} | {SHORT[row['id']]} | {row['paper']} | {_pts(row)} on {row['task']}"
+                     f"{' ‡' if row['ceiling'] else ''} | **{row['verdict']}** | {fam} | {RULE_OF_KIND[row['kind']]} |")
     decided = {}
     for group in studies_results:
         decisive = group["config"].get("eval_seed") == DECISIVE_EVAL_SEED
@@ -403,7 +460,7 @@ def verdict_lines(result: dict, studies_results: list[dict] = ()) -> str:
     for cid, _, study, paper in STUDY_CLAIMS:
         row = decided.get(cid)
         ours, verdict = (_short_ours(row), f"**{row['verdict']}**") if row else (f"needs `--study {study}`", "—")
-        lines.append(f"| {cid} | {SHORT[cid]} | {paper} | {ours} | {verdict} | {STUDY_RULES[cid]} |")
+        lines.append(f"| {cid} | {SHORT[cid]} | {paper} | {ours} | {verdict} | secondary | {STUDY_RULES[cid]} |")
     return "\n".join(lines) + "\n"
 
 

@@ -130,9 +130,16 @@ def field(result: dict, path: str, label: str = "results"):
     return value
 
 
-def _short(value) -> str:
-    text = json.dumps(value, sort_keys=True)
-    return text if len(text) <= 60 else text[:57] + "..."
+def _shown(a, b, width: int = 60) -> tuple[str, str]:
+    """Two differing values as JSON, each cut to about `width` characters around where they first
+    differ (so that a long layout or list shows the part that differs, not a shared start)."""
+    ta, tb = json.dumps(a, sort_keys=True), json.dumps(b, sort_keys=True)
+    if max(len(ta), len(tb)) <= width:
+        return ta, tb
+    at = next((i for i, (x, y) in enumerate(zip(ta, tb)) if x != y), min(len(ta), len(tb)))
+    start = max(0, at - width // 3)
+    cut = lambda t: ("..." if start else "") + t[start:start + width] + ("..." if len(t) > start + width else "")  # noqa: E731
+    return cut(ta), cut(tb)
 
 
 def read_plan(path: Path = PLAN_FILE) -> dict:
@@ -170,17 +177,37 @@ def code_identity(fp: str) -> str:
     return fp
 
 
-def certify(control: dict, reference: dict) -> None:
+def certify(control: dict, reference: dict, added: dict | None = None, control_fingerprint: str | None = None) -> None:
     """ValueError unless `control` (a run of other code, on the reference's host) holds what
     `reference` holds: the same config but its folders, suite, tasks, and the same runs or studies
-    record, every outcome and gate weight bit for bit."""
+    record, every outcome and gate weight bit for bit.
+
+    `added` names the fields that the reference's newer code writes and the control's did not
+    ({"results": top-level keys, "config": keys, "runs": keys of each run}): they are left out of
+    the comparison, and the control must hold none of them. `control_fingerprint` stands in for a
+    control written before results recorded their provenance."""
+    added = added or {}
+    unknown = set(added) - {"results", "config", "runs"}
+    if unknown:
+        raise ValueError(f"added: expected the sections 'results', 'config' and 'runs', got {sorted(unknown)}")
+    present = ([k for k in added.get("results", []) if k in control]
+               + [k for k in added.get("config", []) if k in control.get("config", {})]
+               + [k for r in control.get("runs", []) for k in added.get("runs", []) if k in r])
+    if present:
+        raise ValueError(f"added: the control holds {sorted(set(present))}; only fields its code did not write are left out")
+    drop = lambda d, keys: {k: v for k, v in d.items() if k not in keys}  # noqa: E731
     for path in ("suite", "suite_key", "tasks", "runs", "studies", "config"):
-        a, b = control.get(path), reference.get(path)
+        a, b = control.get(path), None if path in added.get("results", []) else reference.get(path)
         if path == "config":
-            a, b = ({k: v for k, v in c.items() if k not in ("out", "ckpt_dir")} for c in (a, b))
+            a, b = (drop(c, ("out", "ckpt_dir", *added.get("config", []))) for c in (a, b))
+        if path == "runs" and b is not None:
+            b = [drop(r, added.get("runs", [])) for r in b]
         if a != b:
             raise ValueError(f"{path}: the control differs from its reference; the two codes do not compute the same")
-    if control["provenance"]["fingerprint"] == reference["provenance"]["fingerprint"]:
+    fingerprint = control["provenance"]["fingerprint"] if "provenance" in control else control_fingerprint
+    if fingerprint is None:
+        raise ValueError("control_fingerprint: the control records no provenance; name the fingerprint it ran")
+    if fingerprint == reference["provenance"]["fingerprint"]:
         raise ValueError("provenance.fingerprint: the control ran the reference's own code; it certifies nothing")
 
 
@@ -195,7 +222,8 @@ def require_comparable(results: list[tuple[str, dict]], groups: tuple[str, ...])
                 if path == "provenance.fingerprint":
                     a, b = code_identity(a), code_identity(b)
                 if a != b:
-                    raise ValueError(f"{path}: {label0} has {_short(a)}, {label} has {_short(b)}; results that "
+                    sa, sb = _shown(a, b)
+                    raise ValueError(f"{path}: {label0} has {sa}, {label} has {sb}; results that "
                                      f"differ in {group} cannot be combined")
 
 

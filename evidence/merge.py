@@ -226,7 +226,7 @@ def tasks_markdown(results: list[tuple[str, dict]]) -> str:
             + (f"### Dynamic inference (MoH{{3..30}}, Algorithm 1)\n\n{tables.success_table(dense, tasks)}\n\n"
                if any(r["execution"] == "dynamic" for r in runs) else "")
             + f"### Paired differences of success (points, a − b, 95% interval; see paired.py)\n\n"
-            f"{tables.comparison_table(claims.default_comparisons(runs, tasks, cfg['n_exec']), tasks)}\n\n"
+            f"{tables.comparison_table(claims.default_comparisons(runs, tasks, cfg['n_exec']), tasks, runs)}\n\n"
             f"### Scripted expert (the same episode seeds)\n\n{tables.expert_table(expert, n, expert_out if set(expert_out) == set(tasks) else None)}\n")
 
 

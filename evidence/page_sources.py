@@ -115,8 +115,9 @@ def bottom_line() -> str:
                          and r["n_exec"] == merged["config"]["n_exec"]) / len(merged["config"]["seeds"])
                for h in registry.SINGLES]
     p = claims._pts
+    fam = lambda cid: f"{cid}, {rows[cid]['family']['verdict']} family-wise"  # noqa: E731
     return (f"- **What MoH buys on the toy:** {rows['C2']['a']} beats the best single horizon ({rows['C2']['b']}) by "
-            f"{p(rows['C2'])} points (C2), and {rows['C3']['a']} adds {p(rows['C3'])} (C3).\n"
+            f"{p(rows['C2'])} points ({fam('C2')}), and {rows['C3']['a']} adds {p(rows['C3'])} ({fam('C3')}).\n"
             f"- **What it costs:** a pad-free training step takes {bench['optimizer step, MoH{10,20,30} pad-free']} a "
             f"single horizon's for {{10, 20, 30}} and {bench['optimizer step, MoH{3..30} pad-free']} for {{3, …, 30}} "
             "on 2 CPU cores, about the token ratio Σh/H.\n"
@@ -127,6 +128,31 @@ def bottom_line() -> str:
             f"- **The regime:** 24,000 steps a policy, where the single horizons average "
             f"{min(singles):.1f}–{max(singles):.1f} %: the largest compute measured, not a plateau the learning curve "
             "showed.\n")
+
+
+def family_page() -> str:
+    """The primary family's step-down on the decisive runs (`claims.family_markdown`)."""
+    return claims.family_markdown(_decisive_merged())
+
+
+def ceilings() -> str:
+    """Which tasks the decisive regime saturates: each policy's mean success (%) per task over the
+    decisive seeds, fixed execution, a task marked where every single horizon is at a ceiling
+    (`paired.at_ceiling`)."""
+    merged = _decisive_merged()
+    tasks, n_exec = merged["tasks"], merged["config"]["n_exec"]
+    runs = [r for r in merged["runs"] if r["execution"] == "fixed" and r["n_exec"] == n_exec]
+    names = list(dict.fromkeys(r["name"] for r in runs))
+    rate = lambda name, t: 100 * sum(r["success"][t] for r in runs if r["name"] == name) / len(  # noqa: E731
+        [r for r in runs if r["name"] == name])
+    lines = ["| task | " + " | ".join(names) + " | every single horizon at a ceiling |",
+             "| --- " * (len(names) + 2) + "|"]
+    for t in tasks:
+        flag = "**yes**" if paired.at_ceiling(runs, registry.SINGLES, t) else "no"
+        lines.append(f"| {t} | " + " | ".join(f"{rate(n, t):.1f}" for n in names) + f" | {flag} |")
+    return ("\n".join(lines) + f"\n\nThe decisive runs, training seeds {claims.seed_list(merged['config']['seeds'])}, "
+            f"{merged['config']['episodes_per_task']} episodes per task from seed {merged['config']['eval_seed']}, "
+            f"fixed execution of {n_exec}; a ceiling is every single horizon at ≥ {100 * paired.CEILING:.0f} %.\n")
 
 
 def decisive_gate() -> str:
@@ -319,6 +345,8 @@ SOURCES = {
     "decisive-claims": decisive("claims"),
     "decisive-verdicts": decisive_verdicts,
     "bottom-line": bottom_line,
+    "family": family_page,
+    "ceilings": ceilings,
     "decisive": decisive("tables"),
     "decisive-gate": decisive_gate,
     "decisive-studies": decisive_studies,

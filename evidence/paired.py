@@ -40,30 +40,41 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
+def _t_mass(t: float, df: float) -> float:
+    """P(0 < T < |t|) for Student's t with df > 0 degrees of freedom, by Simpson's rule on the
+    density in u = atan(x), which keeps the range finite."""
+    df = min(df, 1e6)  # beyond, t is the normal to 1e-6 (and lgamma's differences lose digits)
+    log_c = math.lgamma((df + 1) / 2) - math.lgamma(df / 2) - 0.5 * math.log(df * math.pi)
+    u = np.linspace(0.0, math.atan(abs(t)), 2001)
+    x = np.tan(u)
+    f = np.exp(log_c - (df + 1) / 2 * np.log1p(x * x / df)) * (1 + x * x)  # density times dx/du
+    h = u[1] - u[0]
+    return float(h / 3 * (f[0] + f[-1] + 4 * f[1:-1:2].sum() + 2 * f[2:-1:2].sum()))
+
+
+def t_cdf(t: float, df: float) -> float:
+    """P(T <= t) for Student's t with df > 0 degrees of freedom (to about 1e-9)."""
+    if not df > 0:
+        raise ValueError(f"df: expected a number > 0, got {df}")
+    if math.isnan(t):
+        raise ValueError("t: expected a number, got nan")
+    return 0.5 + _t_mass(t, df) if t >= 0 else 0.5 - _t_mass(t, df)
+
+
 @functools.lru_cache(maxsize=None)
 def t_quantile(p: float, df: float) -> float:
     """The p-quantile (p in (0.5, 1)) of Student's t with df > 0 degrees of freedom, by bisection on
-    its CDF (Simpson's rule on the density; accurate to about 1e-6 for p <= 0.999)."""
+    its CDF (accurate to about 1e-6 for p <= 0.999)."""
     if not 0.5 < p < 1:
         raise ValueError(f"p: expected a probability in (0.5, 1), got {p}")
     if not df > 0:
         raise ValueError(f"df: expected a number > 0, got {df}")
-    df = min(df, 1e6)  # beyond, t is the normal to 1e-6 (and lgamma's differences lose digits)
-    log_c = math.lgamma((df + 1) / 2) - math.lgamma(df / 2) - 0.5 * math.log(df * math.pi)
-
-    def cdf_above_half(t: float) -> float:  # P(0 < T < t), integrated in u = atan(t) to stay on [0, pi/2)
-        u = np.linspace(0.0, math.atan(t), 2001)
-        x = np.tan(u)
-        f = np.exp(log_c - (df + 1) / 2 * np.log1p(x * x / df)) * (1 + x * x)  # density times dt/du
-        h = u[1] - u[0]
-        return float(h / 3 * (f[0] + f[-1] + 4 * f[1:-1:2].sum() + 2 * f[2:-1:2].sum()))
-
     lo, hi = 0.0, 1.0
-    while cdf_above_half(hi) < p - 0.5:
+    while _t_mass(hi, df) < p - 0.5:
         hi *= 2
     for _ in range(60):
         mid = (lo + hi) / 2
-        lo, hi = (mid, hi) if cdf_above_half(mid) < p - 0.5 else (lo, mid)
+        lo, hi = (mid, hi) if _t_mass(mid, df) < p - 0.5 else (lo, mid)
     return (lo + hi) / 2
 
 
@@ -112,12 +123,15 @@ def interval_parts(d) -> tuple[float, float, int]:
     return float(d.mean()), float(var), min(S - 1, E - 1) if S > 1 else E - 1
 
 
-def paired_difference(a, b) -> tuple[float, tuple[float, float]]:
-    """Mean of a - b and its 95% interval (see the module docstring).
+def paired_difference(a, b, confidence: float = 0.95) -> tuple[float, tuple[float, float]]:
+    """Mean of a - b and its 95% interval (see the module docstring), or its interval at another
+    two-sided `confidence` in (0, 1) (the family's step-down reads some at 98.3 % or 97.5 %).
 
     a, b: outcomes (S, E) or (S, E, T) of two policies on the same episodes, one row per training
     seed (a 1-D array is one seed). With T tasks, the difference is averaged over them first.
     """
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence: expected a probability in (0, 1), got {confidence}")
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     if a.shape != b.shape:
         raise ValueError(f"a, b: expected the same shape (seeds, episodes[, tasks]), got {a.shape} and {b.shape}")
@@ -132,7 +146,7 @@ def paired_difference(a, b) -> tuple[float, tuple[float, float]]:
         d = d.mean(axis=2)  # (S, E): the difference averaged over tasks
     mean, var, df = interval_parts(d)
     # every pair alike: no variance to scale, so the rule of three bounds the unseen discordant pairs
-    half = t_quantile(0.975, df) * math.sqrt(var) if var > 0 else 3.0 / pairs
+    half = t_quantile((1 + confidence) / 2, df) * math.sqrt(var) if var > 0 else 3.0 / pairs
     return mean, (max(-1.0, mean - half), min(1.0, mean + half))  # a difference of rates lies in [-1, 1]
 
 
@@ -164,6 +178,23 @@ def verdict(ci: tuple[float, float], claim_sign: int = 1, kind: str = "superior"
 # ---------------------------------------------------------------------------------------
 # Comparisons of the runs of a results.json
 # ---------------------------------------------------------------------------------------
+
+
+CEILING = 0.95
+"""A task on which every policy of a comparison succeeds at least this often (or at most 1 - it)
+is at a ceiling (a floor): there a difference has no room to show, and "level" says nothing."""
+
+
+def at_ceiling(runs: list[dict], names, task: str) -> bool:
+    """Whether every policy of `names` has a mean success (over its training seeds) of at least
+    CEILING, or every one at most 1 - CEILING, on `task` ("average": the average over tasks)."""
+    rates = []
+    for name in names:
+        mine = [r["avg_success"] if task == "average" else r["success"][task] for r in runs if r["name"] == name]
+        if not mine:
+            raise ValueError(f"names: no run called {name!r}")
+        rates.append(float(np.mean(mine)))
+    return all(x >= CEILING for x in rates) or all(x <= 1 - CEILING for x in rates)
 
 
 def outcomes(runs: list[dict], name: str, tasks: list[str]) -> tuple[list[int], np.ndarray]:

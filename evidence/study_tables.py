@@ -158,7 +158,7 @@ def markdown(result: dict) -> str:
             n = sorted({c["seeds"] for c in rec["comparisons"]})
             over = f"the {n[0]} training seed(s)" if len(n) == 1 else "each row's training seeds (its last column)"
             md += (f"\nPaired differences of success (points, a − b, 95% interval over {over} and the episodes; "
-                   f"see paired.py):\n\n{tables.comparison_table(rec['comparisons'], tasks, len(n) > 1)}\n")
+                   f"see paired.py):\n\n{tables.comparison_table(rec['comparisons'], tasks, rec['runs'], len(n) > 1)}\n")
         sections.append(md)
     return "\n".join(sections) + f"\nwall time: {result['wall_seconds']:.0f} s\n"
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from evidence import paired
 from evidence.paired import wilson
 from experiment.registry import DENSE, SPECS
 
@@ -56,19 +57,28 @@ def success_table(runs: list[dict], tasks: list[str]) -> str:
     return "\n".join(lines)
 
 
-def comparison_table(comparisons: list[dict], tasks: list[str], seeds_column: bool = False) -> str:
+def comparison_table(comparisons: list[dict], tasks: list[str], runs: list[dict], seeds_column: bool = False) -> str:
     """Paired differences a - b in points with their 95% intervals (paired.py), one row per pair;
-    with `seeds_column`, also how many training seeds each row pairs (where rows differ in it)."""
+    a cell where both policies are at a ceiling or a floor (`paired.at_ceiling`, from `runs`) is
+    marked ‡; with `seeds_column`, also how many training seeds each row pairs (where rows differ)."""
     rows: dict[tuple[str, str], dict] = {}
     for c in comparisons:
         rows.setdefault((c["a"], c["b"]), {})[c["task"]] = c
     extra = ["training seeds"] if seeds_column else []
     lines = [_row(["a − b", *tasks, "average", *extra]), _row(["---"] * (len(tasks) + 2 + len(extra)))]
+    flagged = False
     for (a, b), cells in rows.items():
-        shown = [f"{100 * c['diff']:+.1f} [{100 * c['ci95'][0]:+.1f}, {100 * c['ci95'][1]:+.1f}]" if c else ""
-                 for c in (cells.get(t) for t in [*tasks, "average"])]
+        shown = []
+        for task in [*tasks, "average"]:
+            c = cells.get(task)
+            mark = "‡" if c and paired.at_ceiling(runs, (a, b), task) else ""
+            flagged = flagged or bool(mark)
+            shown.append(f"{100 * c['diff']:+.1f} [{100 * c['ci95'][0]:+.1f}, {100 * c['ci95'][1]:+.1f}]{mark}" if c else "")
         seeds = [str(next(iter(cells.values()))["seeds"])] if seeds_column else []
         lines.append(_row([f"{a} − {b}", *shown, *seeds]))
+    if flagged:
+        lines.append(f"\n‡ both policies at ≥ {100 * paired.CEILING:.0f} % (or both ≤ {100 - 100 * paired.CEILING:.0f} %) "
+                     "success on this task: a ceiling, where a difference has no room to show.")
     return "\n".join(lines)
 
 
@@ -110,7 +120,7 @@ def default_run_markdown(result: dict) -> str:
             f"actions, {n} episodes per task from seed {cfg['eval_seed']}, training seeds {seeds})\n\n"
             f"{success_table(fixed, tasks)}\n\n{dynamic}"
             f"### Paired differences of success (points, a − b, 95% interval {spread}; see paired.py)\n\n"
-            f"{comparison_table(result['comparisons'], tasks)}\n\n"
+            f"{comparison_table(result['comparisons'], tasks, runs)}\n\n"
             f"### Scripted experts (the same episode seeds)\n\n{expert_table(result['expert_success'], n, result.get('expert_out_of_steps'))}\n\n"
             f"wall time: {result['wall_seconds']:.0f} s ({result['policies_trained']} policies trained, "
             f"{result['checkpoints_reused']} loaded from checkpoints; {cfg['jobs']} processes of "

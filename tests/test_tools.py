@@ -502,9 +502,26 @@ def test_certify_passes_an_identical_rerun_of_other_code_and_refuses_any_differi
 def test_a_certified_fingerprint_has_a_committed_control_that_holds_its_reference_exactly(fp):
     entry = comparable.EQUIVALENT_CODE[fp]
     control, reference = (comparable.load(ROOT / entry[k]) for k in ("control", "reference"))
-    assert control["provenance"]["fingerprint"] == fp and reference["provenance"]["fingerprint"] == entry["as"]
-    comparable.certify(control, reference)
-    assert not control["provenance"]["commit"].endswith("+dirty")  # it ran from a commit, as it says
+    # a control from before results recorded provenance names its fingerprint in the entry
+    ran = control["provenance"]["fingerprint"] if "provenance" in control else entry["control_fingerprint"]
+    assert ran == fp and reference["provenance"]["fingerprint"] == entry["as"]
+    comparable.certify(control, reference, entry.get("added"), entry.get("control_fingerprint"))
+    assert "provenance" not in control or not control["provenance"]["commit"].endswith("+dirty")  # it ran from a commit
+
+
+def test_certify_leaves_out_only_fields_the_control_never_wrote_and_needs_a_fingerprint_for_an_old_control(runs):
+    """A field the newer code adds is left out of the comparison only where the control lacks it, so
+    that naming a field in 'added' cannot hide a difference in it."""
+    both = json.loads(runs["both"].read_text())
+    old = {k: v for k, v in both.items() if k != "provenance"}
+    old["runs"] = [{k: v for k, v in r.items() if k != "throughput"} for r in both["runs"]]
+    with pytest.raises(ValueError, match="^runs: the control differs"):
+        comparable.certify(old, both, control_fingerprint="0" * 16)
+    comparable.certify(old, both, {"runs": ["throughput"]}, control_fingerprint="0" * 16)
+    with pytest.raises(ValueError, match="^added: the control holds \\['throughput'\\]"):
+        comparable.certify({**old, "runs": both["runs"]}, both, {"runs": ["throughput"]}, control_fingerprint="0" * 16)
+    with pytest.raises(ValueError, match="^control_fingerprint: the control records no provenance"):
+        comparable.certify(old, both, {"runs": ["throughput"]})
 
 
 def test_scale_points_choose_the_policies_a_scale_batch_trains_and_bad_labels_are_refused():
@@ -666,6 +683,24 @@ def test_a_second_run_on_a_held_folder_is_refused_and_a_dead_holder_leaves_no_lo
     output_files.FolderLock(out).release()  # the killed holder's lock went with it
 
 
+def test_a_run_refused_on_a_held_checkpoint_folder_leaves_no_output_folder_of_its_own(tmp_path, capsys):
+    """Its new --out was made and locked before the held --ckpt-dir refused it; it used to stay, holding a .lock."""
+    held = tmp_path / "ckpt"
+    held.mkdir()
+    lock = output_files.FolderLock(held)
+    with pytest.raises(SystemExit) as stop:
+        tt.main([*QUICK, "--out", str(tmp_path / "new" / "run"), "--ckpt-dir", str(held)])
+    assert stop.value.code == 2 and "is in use by another run" in capsys.readouterr().err
+    assert not (tmp_path / "new" / "run").exists() and (held / ".lock").exists()
+    lock.release()
+
+
+def test_a_training_seed_a_worker_could_not_seed_is_refused_before_the_run():
+    with pytest.raises(ValueError, match=r"^--seeds: expected distinct integers from 0 to 2\*\*31 - 1"):
+        tt.parse_config(["--quick", "--seeds", str(2**31)])
+    assert tt.parse_config(["--quick", "--seeds", str(2**31 - 1)]).seeds == [2**31 - 1]
+
+
 def test_a_worker_refuses_a_job_once_the_code_on_disk_differs_from_the_runs():
     trainer = training.Trainer(tt.Config(out="o", ckpt_dir="c"), registry.SPECS, fingerprint="0" * 16)
     with pytest.raises(provenance.CodeChangedError, match="changed on disk after this run started"):
@@ -737,7 +772,7 @@ def test_claims_read_studies_run_apart_each_on_its_own_seeds_and_never_one_claim
     rows = {line.split(" | ")[0].strip("| "): line for line in claims.claims_markdown(res, [ate, decisive]).splitlines()
             if line.startswith("| C")}
     assert "| interim: training seeds 4–6 of the planned 2–6; so far: pi_reg MoH{3..30} − pi_reg H=10: " in rows["C8"]
-    assert "**interim** | — |" in rows["C8"] and "(undecided)" not in rows["C8"] and "**undecided**" in rows["C6"]
+    assert "**interim** | secondary | — |" in rows["C8"] and "(undecided)" not in rows["C8"] and "**undecided**" in rows["C6"]
     full = {**decisive, "config": {**decisive["config"], "seeds": [2, 3, 4, 5, 6]},
             "studies": {"regression": {"runs": runs_of(["pi_reg MoH{3..30}", "pi_reg H=10", "pi_reg H=30"], range(2, 7))}}}
     assert "**interim**" not in claims.claims_markdown(res, [ate, full])
@@ -916,3 +951,14 @@ def test_check_fails_on_a_lost_or_doubled_marker_a_section_on_no_page_and_an_unr
     (site / "docs/f.png").write_text("not a picture")
     monkeypatch.setattr(pages, "FIGURES", {"docs/f.png": lambda path=None: ""})
     assert pages.stale(site) == ["docs/f.png: not a readable figure (UnidentifiedImageError)"]
+
+
+def test_a_mismatch_of_two_long_values_is_shown_where_they_differ_not_cut_before_it():
+    layout = [[1] * 12] + [[1] + [0] * 10 + [1] for _ in range(4)] + [[1] * 12]
+    other = json.loads(json.dumps(layout))
+    other[4][9] = "g"
+    with pytest.raises(ValueError) as e:
+        comparable.require_comparable([("a.json", {"suite": {"maze_map": layout}}),
+                                       ("b.json", {"suite": {"maze_map": other}})], ("benchmark",))
+    message = str(e.value)
+    assert message.startswith("suite: a.json has ...") and '"g"' in message and len(message) < 300
