@@ -59,7 +59,7 @@ def evaluate_task(trainer: Trainer, name: str, seed: int, r: float | None, n_exe
 
 def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
     """The default run (or --study) on `suite`: the toy's tasks, or a maze of benchmarks/pointmaze.py."""
-    locks = []
+    locks, created = [], []
     try:
         cfg = parse_config(argv)
         if cfg.study and not suite.supports_studies:
@@ -67,10 +67,11 @@ def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
         world = distributed.init_from_env()  # this process's place under torchrun (a world of one otherwise)
         world.shard(cfg.batch_size)  # the global batch must split evenly over the ranks
         if world.main:  # the run owns its folders while it runs; then the temporaries a killed write left go
-            output_files.prepare_output(cfg.out, cfg.ckpt_dir, locks=locks)
+            output_files.prepare_output(cfg.out, cfg.ckpt_dir, locks=locks, created=created)
     except ValueError as e:
         for lock in locks:
             lock.release()
+        output_files.discard_unused(created)
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
     # what determines the numbers, read now, while the code that runs is the code on disk

@@ -78,6 +78,13 @@ def check_maze_map(maze_map) -> list[list]:
         raise ValueError("maze_map: expected at least 2 free cells (a start and a goal)")
     if len(_distances(maze_map, free[0])) != len(free):
         raise ValueError("maze_map: expected every free cell to be reachable from every other")
+    # gymnasium-robotics draws goals from 'g' and 'c' cells and resets from 'r' and 'c' cells; only a
+    # map with none of the three draws both from its plain 0 cells
+    marked = {maze_map[r][c] for r, c in free} - {0}
+    for role, marks in (("goal", {"g", "c"}), ("reset", {"r", "c"})):
+        if marked and not marked & marks:
+            raise ValueError(f"maze_map: a map with {sorted(marked)} cells needs a {role} cell too "
+                             f"({' or '.join(sorted(marks))}); plain 0 cells count only in a map of no marked cells")
     return maze_map
 
 

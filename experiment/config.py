@@ -108,8 +108,9 @@ class Config:
             raise ValueError(f"--min-lr: expected at most --lr={self.lr}, got {self.min_lr}")
         if self.balance_stats not in ("global", "local"):
             raise ValueError(f"--balance-stats: expected 'global' or 'local', got {self.balance_stats!r}")
-        if not self.seeds or any(s < 0 for s in self.seeds) or len(set(self.seeds)) != len(self.seeds):
-            raise ValueError(f"--seeds: expected distinct integers >= 0, got {self.seeds}")
+        if not self.seeds or any(not 0 <= s < 2**31 for s in self.seeds) or len(set(self.seeds)) != len(self.seeds):
+            # torch seeds a generator from a signed 64-bit integer, which a worker only meets mid-run
+            raise ValueError(f"--seeds: expected distinct integers from 0 to 2**31 - 1, got {self.seeds}")
         lo, hi = self.eval_seed, self.eval_seed + self.episodes_per_task
         for seed in self.seeds:  # evaluating on a policy's own demonstrations would measure memory, not skill
             d_lo = demo_seed(seed)

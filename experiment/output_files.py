@@ -117,12 +117,14 @@ class ResultSet:
             tmp.unlink(missing_ok=True)
 
 
-def prepare_output(*folders: str | Path, locks: list | None = None) -> None:
-    """Create each folder, prove it writable, take its `FolderLock` (appended to `locks`, when
-    given), and then remove the temporary files a killed write left there (`.NAME.*.tmp`); raises
-    ValueError naming the folder and the reason."""
+def prepare_output(*folders: str | Path, locks: list | None = None, created: list | None = None) -> None:
+    """Create each folder (those it made appended to `created`, when given), prove it writable, take
+    its `FolderLock` (appended to `locks`), and then remove the temporary files a killed write left
+    there (`.NAME.*.tmp`); raises ValueError naming the folder and the reason."""
     for folder in dict.fromkeys(Path(f) for f in folders):
         try:
+            if created is not None and not folder.exists():
+                created.append(folder)
             folder.mkdir(parents=True, exist_ok=True)
             write_text(folder / ".write-probe", "")
             (folder / ".write-probe").unlink()
@@ -133,6 +135,16 @@ def prepare_output(*folders: str | Path, locks: list | None = None) -> None:
         for stray in folder.glob(".*.tmp"):
             if stray.is_file():
                 stray.unlink()
+
+
+def discard_unused(folders: list[Path]) -> None:
+    """Remove each of `folders` (made by a run that was then refused) that holds nothing but its
+    `.lock`, the last made first, so that a refused run leaves no folder behind."""
+    for folder in reversed(folders):
+        lock = folder / ".lock"
+        if folder.is_dir() and [p.name for p in folder.iterdir()] in ([], [".lock"]):
+            lock.unlink(missing_ok=True)
+            folder.rmdir()
 
 
 class FolderLock:

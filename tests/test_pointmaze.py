@@ -83,6 +83,18 @@ def test_custom_maze_map_runs_and_bad_maps_raise_value_error(tmp_path):
     assert e.value.code == 2
 
 
+def test_a_marked_maze_map_needs_a_goal_cell_and_a_reset_cell_as_gymnasium_robotics_draws_them():
+    """With any 'g', 'r' or 'c' cell, gymnasium-robotics draws goals and resets from the marked cells
+    only; a map of 'r' cells alone (or 'g' alone, even beside plain cells) used to end in its assert."""
+    row = lambda *cells: [1, *cells, 1]  # noqa: E731
+    wall = [1] * 5
+    for cells, role in ((("r", "r", "r"), "goal"), (("g", 0, 0), "reset"), ((0, "r", 0), "goal")):
+        with pytest.raises(ValueError, match=f"^maze_map: a map with .* cells needs a {role} cell too"):
+            pm.check_maze_map([wall, row(*cells), wall])
+    for cells in (("g", 0, "r"), ("c", 0, 0), (0, 0, 0)):
+        assert pm.check_maze_map([wall, row(*cells), wall])
+
+
 def test_studies_are_refused_on_a_maze_before_any_work(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         pm.main(["--study", "ablations", "--quick", "--out", str(tmp_path / "run")])
