@@ -24,7 +24,7 @@ import time
 import torch
 
 import experts
-from evidence import claims, figures, study_tables, tables
+from evidence import claims, figures, regime, study_tables, tables
 from experiment import distributed, output_files, provenance, studies
 from experiment.checkpoints import CheckpointError
 from experiment.config import Config
@@ -78,6 +78,9 @@ def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
     identity = provenance.record(suite, world.size)
     try:
         return _run(cfg, world, suite, identity)
+    except BaseException:  # a run stopped before it wrote anything leaves no folder it made
+        output_files.discard_unused(created)
+        raise
     finally:
         for lock in locks:
             lock.release()
@@ -87,6 +90,7 @@ def _run(cfg: Config, world: distributed.World, suite, identity: dict) -> dict:
     torch.set_num_threads(cfg.threads)
     t_start, log, phases = time.perf_counter(), Log(world.main), Phases()
     if world.main:
+        print(regime.describe(cfg.train_steps, cfg.quick), flush=True)  # first and last: what this run can show
         print("config " + json.dumps(dataclasses.asdict(cfg)), flush=True)
     log("dist", world_size=world.size, rank=world.rank, balance_stats=cfg.balance_stats,
         threads_per_process=torch.get_num_threads(), jobs=cfg.jobs)
@@ -101,9 +105,13 @@ def _run(cfg: Config, world: distributed.World, suite, identity: dict) -> dict:
     with phases("demonstrations"):
         first = trainer.data(cfg.seeds[0])  # the other seeds' are built where they are trained
     log("data", seed=cfg.seeds[0], samples=len(first.obs), chunk=H_data, fill="last-action",
-        elapsed_s=phases.seconds["demonstrations"])
+        data_s=phases.seconds["demonstrations"])
     if cfg.study:
         return _run_studies(cfg, tasks, trainer, t_start, identity)
+    if cfg.evaluate_only:  # every checkpoint loaded (key, tensors, statistics) before any other work
+        for seed in cfg.seeds:
+            for name in cfg.policies:
+                trainer.get(name, seed)
     with phases("expert"):
         outcomes = {t: suite.expert_outcomes(t, cfg.episodes_per_task, cfg.eval_seed) for t in tasks}
     expert, expert_out = {t: o[0] for t, o in outcomes.items()}, {t: o[1] for t, o in outcomes.items()}
@@ -124,28 +132,33 @@ def _run(cfg: Config, world: distributed.World, suite, identity: dict) -> dict:
     after = {key: [] for key in names}
     for name, seed, r, n_exec in order if world.main else []:
         after[name, seed] += [(evaluate_task, (name, seed, r, n_exec, t)) for t in tasks]
+    got, records = {}, {}
+
+    def evaluated(args, value):  # each (policy, seed, execution)'s line as soon as its last task is in
+        got[args] = value  # (Rollouts, seconds)
+        key = args[:4]
+        if all(key + (t,) in got for t in tasks):
+            name, seed, r, n_exec = key
+            label = name if (r, n_exec) == (None, cfg.n_exec) else fixed_label(name, n_exec) if r is None \
+                else dynamic_label(name, r)
+            records[key] = run_record(label, cfg.objective, SPECS[name]["horizons"], "fixed" if r is None else "dynamic",
+                                      n_exec, r, seed, {t: got[key + (t,)][0] for t in tasks})
+            log("eval", run=label, seed=seed, avg_success=records[key]["avg_success"],
+                throughput=records[key]["throughput"], eval_s=sum(got[key + (t,)][1] for t in tasks))
+
     t0 = time.perf_counter()
-    trained, done, t_trained = trainer.pipeline([(name, seed, None) for name, seed in names], after)
+    trained, done, t_trained = trainer.pipeline([(name, seed, None) for name, seed in names], after, evaluated)
     # "training": until the last policy was trained; "evaluation": what evaluation took beyond it.
     phases.seconds.update(training=t_trained, evaluation=time.perf_counter() - t0 - t_trained)
     phases.seconds.update({f"train {name} seed {seed}": el for (name, seed), el in trained.items()})
     if not world.main:
         distributed.close(world)
         return {}
-    runs, alphas = [], {}
-    for name, seed, r, n_exec in order:
-        results = {t: done[name, seed, r, n_exec, t][0] for t in tasks}  # each follow-up gave (Rollouts, seconds)
-        el = sum(done[name, seed, r, n_exec, t][1] for t in tasks)
-        label = name if (r, n_exec) == (None, cfg.n_exec) else fixed_label(name, n_exec) if r is None \
-            else dynamic_label(name, r)
-        record = run_record(label, cfg.objective, SPECS[name]["horizons"], "fixed" if r is None else "dynamic",
-                            n_exec, r, seed, results)
-        runs.append(record)
-        phases.seconds[f"evaluate {record['name']} seed {seed}"] = el
-        if label == name and len(SPECS[name]["horizons"]) > 1 and seed == cfg.seeds[0]:
-            alphas[name] = {t: res.alpha_mean.round(5).tolist() for t, res in results.items()}
-        log("eval", run=record["name"], seed=seed, avg_success=record["avg_success"],
-            throughput=record["throughput"], eval_s=el)
+    runs, alphas = [records[key] for key in order], {}  # in the order of `order`, whichever finished first
+    for (name, seed, r, n_exec), record in zip(order, runs):
+        phases.seconds[f"evaluate {record['name']} seed {seed}"] = sum(done[name, seed, r, n_exec, t][1] for t in tasks)
+        if record["name"] == name and len(SPECS[name]["horizons"]) > 1 and seed == cfg.seeds[0]:
+            alphas[name] = {t: done[name, seed, r, n_exec, t][0].alpha_mean.round(5).tolist() for t in tasks}
 
     film_of = next(n for n in [DENSE, *cfg.policies] if n in cfg.policies)  # the rollout GIF's policy
     with phases("film"):
@@ -166,6 +179,7 @@ def _run(cfg: Config, world: distributed.World, suite, identity: dict) -> dict:
         md = write_default_run(result, files, phases, t_start, suite)
     print("\n" + md, flush=True)
     log("done", out=cfg.out, wall_s=time.perf_counter() - t_start)
+    print(regime.describe(cfg.train_steps, cfg.quick), flush=True)
     distributed.close(world)
     return result
 
@@ -189,6 +203,7 @@ def _run_studies(cfg: Config, tasks: list[str], trainer: Trainer, t_start: float
         output_files.write_text(files.path("results.md"), md)
         output_files.write_json(files.path("results.json"), result)
     trainer.log("done", out=cfg.out, wall_s=result["wall_seconds"])
+    print(regime.describe(cfg.train_steps, cfg.quick), flush=True)
     return result
 
 
@@ -210,7 +225,10 @@ def write_default_run(result: dict, files: output_files.ResultSet, phases: "Phas
     md = tables.default_run_markdown(result)
     output_files.write_text(files.path("results.md"), md)
     if claims.decidable(result):
-        output_files.write_text(files.path("claims.md"), claims.claims_markdown(result))
+        steps, quick = cfg["train_steps"], cfg["quick"]
+        said = "" if steps >= regime.RECIPE_STEPS and not quick else (
+            f"**Not the Claims table.** {regime.describe(steps, quick)[len('regime: '):]}.\n\n")
+        output_files.write_text(files.path("claims.md"), said + claims.claims_markdown(result))
     output_files.write_json(files.path("results.json"), result)
     return md
 

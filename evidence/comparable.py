@@ -102,6 +102,17 @@ def validate(result: dict, label: str = "results") -> None:
         raise ValueError(f"{label}: config.seeds: expected distinct training seeds, got {seeds!r}")
     if not isinstance(tasks, list) or not tasks:
         raise ValueError(f"{label}: tasks: expected the list of the run's tasks, got {tasks!r}")
+    for key in ("eval_seed", "episodes_per_task", *(("n_exec",) if "runs" in result else ())):
+        value = cfg.get(key)
+        if isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "eval_seed" else 1):
+            raise ValueError(f"{label}: config.{key}: expected the run's setting, an integer, got {value!r}")
+    for where, runs in [("runs", result.get("runs", []))] + [(f"studies.{k}.runs", v["runs"]) for k, v in
+                                                              result.get("studies", {}).items()
+                                                              if isinstance(v, dict) and "runs" in v]:
+        stated = {r.get("episodes_per_task") for r in runs} - {None}
+        if stated - {cfg["episodes_per_task"]}:
+            raise ValueError(f"{label}: {where}: runs of {sorted(stated)} episodes per task, "
+                             f"config.episodes_per_task says {cfg['episodes_per_task']}")
     if "runs" in result:
         _runs_hold_what_they_say(result["runs"], tasks, label, "runs")
         held = sorted({r["seed"] for r in result["runs"]})

@@ -52,24 +52,35 @@ def best_horizon(steps: list[int], runs: list[dict]) -> str:
     return max(HORIZONS, key=lambda h: np.mean([r["avg_success"] for r in runs if r["name"] == f"{h} @{steps[-1]}"]))
 
 
+def reading(files: list[str]) -> dict:
+    """Decision 4's reading of the curve: the largest S ("top"), the best single horizon there
+    (rule 1), each smaller S's paired difference against it on the average with its level verdict
+    ("against": S -> (comparison, level?)), the plateau (rule 2: the smallest level S, or None) and
+    rule 3's estimate (the smallest S within -delta/2 of the top, or the top itself)."""
+    steps, runs, tasks = load_curve(files)
+    best, top, against = best_horizon(steps, runs), steps[-1], {}
+    for s in steps[:-1]:
+        (c,) = paired.compare(runs, f"{best} @{s}", f"{best} @{top}", tasks, only=["average"])
+        against[s] = (c, paired.verdict(c["ci95"], +1, "level") == "held")
+    plateau = next((s for s in steps[:-1] if against[s][1]), None)
+    rule3 = next((s for s in steps[:-1] if against[s][0]["diff"] >= -paired.MARGIN / 2), top)
+    return {"steps": steps, "top": top, "best": best, "against": against, "plateau": plateau, "rule3": rule3}
+
+
 def markdown(files: list[str]) -> str:
     steps, runs, tasks = load_curve(files)
     seeds = sorted({r["seed"] for r in runs})
-    best, top = best_horizon(steps, runs), steps[-1]
+    read = reading(files)
+    best, top, plateau, rule3 = read["best"], read["top"], read["plateau"], read["rule3"]
     lines = ["| training steps | " + " | ".join(HORIZONS) + f" | {best} − {best} @{top} | verdict |",
              "| --- " * (len(HORIZONS) + 3) + "|"]
-    plateau = None
     for s in steps:
         cells = [_mean_std(runs, f"{h} @{s}") for h in HORIZONS]
         if s == top:
             lines.append(f"| {s} | " + " | ".join(cells) + " | — | — |")
             continue
-        (c,) = paired.compare(runs, f"{best} @{s}", f"{best} @{top}", tasks, only=["average"])
-        v = paired.verdict(c["ci95"], +1, "level")
-        plateau = plateau or (s if v == "held" else None)
-        lines.append(f"| {s} | " + " | ".join(cells) + f" | {_pts(c)} | {'level' if v == 'held' else 'not level'} |")
-    rule3 = next((s for s in steps[:-1] if paired.compare(runs, f"{best} @{s}", f"{best} @{top}", tasks,
-                                                         only=["average"])[0]["diff"] >= -paired.MARGIN / 2), top)
+        c, level = read["against"][s]
+        lines.append(f"| {s} | " + " | ".join(cells) + f" | {_pts(c)} | {'level' if level else 'not level'} |")
     consecutive = ["| horizon | " + " | ".join(f"{a} → {b}" for a, b in zip(steps, steps[1:])) + " |",
                    "| --- " * len(steps) + "|"]
     for h in HORIZONS:

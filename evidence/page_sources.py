@@ -19,12 +19,17 @@ from experiment.rollout import GATE_STEPS
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _curve_files() -> list[str]:
+    """The learning curve's files (results/learning-curve/lc-S.json), in the order of S."""
+    return sorted((str(p) for p in (ROOT / "results/learning-curve").glob("lc-*.json")),
+                  key=lambda f: int(f.rsplit("-", 1)[1].split(".")[0]))
+
+
 def learning_curve_page(path: Path | None = None, table: bool = True) -> str:
     """evidence/learning_curve.py on results/learning-curve/: its tables, or (table=False) the
     numbers its figure plots, drawn to `path` when one is given."""
 
-    files = sorted((str(p) for p in (ROOT / "results/learning-curve").glob("lc-*.json")),
-                   key=lambda f: int(f.rsplit("-", 1)[1].split(".")[0]))
+    files = _curve_files()
     if path is not None:
         learning_curve.figure(files, str(path))
     return learning_curve.markdown(files) if table else learning_curve.curve_data(files)
@@ -114,7 +119,7 @@ def bottom_line() -> str:
     singles = [100 * sum(r["avg_success"] for r in merged["runs"] if r["name"] == h and r["execution"] == "fixed"
                          and r["n_exec"] == merged["config"]["n_exec"]) / len(merged["config"]["seeds"])
                for h in registry.SINGLES]
-    p = claims._pts
+    p, steps = claims._pts, merged["config"]["train_steps"]
     fam = lambda cid: f"{cid}, {rows[cid]['family']['verdict']} family-wise"  # noqa: E731
     return (f"- **What MoH buys on the toy:** {rows['C2']['a']} beats the best single horizon ({rows['C2']['b']}) by "
             f"{p(rows['C2'])} points ({fam('C2')}), and {rows['C3']['a']} adds {p(rows['C3'])} ({fam('C3')}).\n"
@@ -125,9 +130,21 @@ def bottom_line() -> str:
             f"({p(gate)}), and dynamic inference against a fixed prefix as long ({p(rows['C4b'])}, C4b).\n"
             f"- **Where it showed no gain:** on PointMaze {maze['a']} − {maze['b']} is {p(maze)} ({maze['verdict']}); "
             f"at width 128 {registry.MOH3} − {best} is {p(wide)} (C9's part, {paired.verdict(wide['ci95'], +1, 'non-inferior')}).\n"
-            f"- **The regime:** 24,000 steps a policy, where the single horizons average "
-            f"{min(singles):.1f}–{max(singles):.1f} %: the largest compute measured, not a plateau the learning curve "
-            "showed.\n")
+            f"- **The regime:** {steps:,} steps a policy, where the single horizons average "
+            f"{min(singles):.1f}–{max(singles):.1f} %: {_regime_reading(steps)}.\n")
+
+
+def _regime_reading(steps: int) -> str:
+    """What the learning curve (decision 4) says of `steps`: the largest compute measured, or how
+    the best single horizon there compares with the largest S."""
+    read = learning_curve.reading(_curve_files())
+    if steps == read["top"]:
+        return "the largest compute measured, not a plateau the learning curve showed"
+    c, level = read["against"][steps]
+    within = f"within ±{100 * paired.MARGIN:.0f} points (decision 4's rule 2)"
+    verdict = f"level with it {within}" if level else f"not level with it {within}: not a plateau"
+    return (f"on the learning curve (validation episodes) {read['best']} there is {claims._pts(c)} points against "
+            f"{read['top']:,} steps, {verdict}")
 
 
 def family_page() -> str:
@@ -303,13 +320,15 @@ def claims_figure(path: Path | None = None) -> str:
 
 
 def default_output() -> str:
-    """What the default run printed (results/default/, kept by benchmarks/timings.py): the first
-    line of each phase, then its first table."""
+    """What the default run printed (results/default/, kept by benchmarks/timings.py): its regime
+    lines (first and last), the first line of each phase, then its first table."""
     printed = (ROOT / "results/default/stdout.txt").read_text().splitlines()
     seen, picked = set(), []
     for line in printed:
         phase = line.split(" ", 1)[0]
-        if line.startswith("config "):
+        if line.startswith("regime: "):
+            picked.append(line)
+        elif line.startswith("config "):
             picked.append(line[:96] + " ...")
         elif phase.startswith("phase=") and phase not in seen:
             seen.add(phase)

@@ -252,7 +252,7 @@ def mean_squares(d) -> tuple[float, float, float]:
 
 
 def plan_for_half_width(a, b, target: float = 0.02, max_seeds: int = 100, episode_factors=(1, 2, 4, 8),
-                        seed_scale: float = 1.0) -> tuple[int, int] | None:
+                        seed_scale: float = 1.0, confidence: float = 0.95) -> tuple[int, int] | None:
     """(training seeds, episodes per task) that would bring the 95% half-width of mean(a - b) to
     `target`: the fewest seeds at the fewest episodes (the measured count times 1, 2, 4 or 8).
 
@@ -261,7 +261,8 @@ def plan_for_half_width(a, b, target: float = 0.02, max_seeds: int = 100, episod
     (sigma_u^2 + sigma_w^2 / E') / S' and the episode part (sigma_v^2 + sigma_w^2 / S') / E', at
     S' - 1 df. `seed_scale` multiplies the seeds' mean square before sigma_u^2 is taken from it
     (for `plan_range`: that mean square, not sigma_u^2, is what has S - 1 df). None if no plan up
-    to max_seeds and 8 times the episodes reaches the target."""
+    to max_seeds and 8 times the episodes reaches the target. `confidence`: of the two-sided
+    interval whose half-width is planned (a family's step-down reads some at 98.3 %)."""
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     d = a - b if a.ndim == 2 else (a - b).mean(axis=2)
     S, E = d.shape
@@ -275,7 +276,7 @@ def plan_for_half_width(a, b, target: float = 0.02, max_seeds: int = 100, episod
         E2 = E * factor
         for S2 in range(2, max_seeds + 1):
             var = (var_u + ms_w / E2) / S2 + (var_v + ms_w / S2) / E2
-            if t_quantile(0.975, min(S2 - 1, E2 - 1)) * math.sqrt(var) <= target:
+            if t_quantile((1 + confidence) / 2, min(S2 - 1, E2 - 1)) * math.sqrt(var) <= target:
                 return S2, E2
     return None
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from evidence import paired
+from evidence import paired, regime
 from evidence.paired import wilson
 from experiment.registry import DENSE, SPECS
 
@@ -115,7 +115,7 @@ def default_run_markdown(result: dict) -> str:
     dynamic = (f"### Dynamic inference (MoH{{3..30}}, Algorithm 1 with n={cfg['dynamic_n']}, m={cfg['dynamic_m']})"
                f"\n\n{success_table(dense, tasks)}\n\n") if any(r["execution"] == "dynamic" for r in runs) else ""
     actions = result.get("actions", cfg["representation"])  # "positions", "increments" or the env's own
-    return (f"### Success rates ({cfg['objective']}, {actions}"
+    return (f"### Success rates, {regime.short(cfg['train_steps'], cfg['quick'])} ({cfg['objective']}, {actions}"
             f"{', per-step normalization' if cfg['per_index_norm'] else ''}, fixed execution of {cfg['n_exec']} "
             f"actions, {n} episodes per task from seed {cfg['eval_seed']}, training seeds {seeds})\n\n"
             f"{success_table(fixed, tasks)}\n\n{dynamic}"

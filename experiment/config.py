@@ -32,6 +32,9 @@ class Config:
     """Training seeds; several give mean +- std over seeds."""
     quick: bool = False
     """Smoke run: tiny model, few steps and episodes, every code path of the default run."""
+    evaluate_only: bool = False
+    """Train nothing: every policy loads from a checkpoint of this config in --ckpt-dir, or the run
+    stops at once with one line naming what is missing or stale."""
     demos_per_task: int = 200
     """Successful expert demonstrations per task (training seed s: episode seeds s * 10^6 on)."""
     episodes_per_task: int = 100

@@ -265,5 +265,5 @@ def run(cfg, tasks: list[str], eval_seeds: list[int], trainer: training.Trainer,
     for name in cfg.study:
         t0 = time.perf_counter()
         records[name] = STUDIES[name](ctx)
-        trainer.log("study", name=name, elapsed_s=time.perf_counter() - t0)
+        trainer.log("study", name=name, study_s=time.perf_counter() - t0)
     return records

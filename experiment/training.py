@@ -91,7 +91,7 @@ def train_policy(pcfg: PolicyConfig, obs: Tensor, chunks: Tensor, cfg, seed: int
         gen.set_state(state["generator"])
         torch.set_rng_state(state["rng"])
         start, spent = state["step"], state["elapsed_s"]
-        log("resume", run=name, seed=seed, step=f"{start}/{cfg.train_steps}", elapsed_s=spent)
+        log("resume", run=name, seed=seed, step=f"{start}/{cfg.train_steps}", train_s=spent)
     policy.train()
     for step in range(start, cfg.train_steps):
         for group in opt.param_groups:
@@ -115,7 +115,7 @@ def train_policy(pcfg: PolicyConfig, obs: Tensor, chunks: Tensor, cfg, seed: int
         if (step + 1) % every == 0 or step + 1 == cfg.train_steps:
             el = time.perf_counter() - t0
             log("train", run=name, seed=seed, step=f"{step + 1}/{cfg.train_steps}",
-                **{k: v.item() for k, v in terms.items()}, elapsed_s=spent + el,
+                **{k: v.item() for k, v in terms.items()}, train_s=spent + el,
                 eta_s=el / (step + 1 - start) * (cfg.train_steps - step - 1))
         if partial is not None and step + 1 < cfg.train_steps and partial.due():
             partial.save(step + 1, policy, opt, gen, spent + time.perf_counter() - t0)
@@ -224,6 +224,9 @@ class Trainer:
             if any(not torch.equal(loaded[1][k], data.stats[k]) for k in data.stats):
                 raise CheckpointError(f"checkpoint {path} was trained on other data statistics; delete it")
             return loaded[0], True
+        if getattr(cfg, "evaluate_only", False):
+            raise CheckpointError(f"--evaluate-only: no checkpoint {path} to load, and this run trains nothing; "
+                                  "drop --evaluate-only to train it, or point --ckpt-dir at the checkpoints")
         partial = Partial(path.with_suffix(".partial"), key) if self.world.size == 1 else None
         policy = train_policy(pcfg, data.obs, data.chunks, cfg, seed, name, self.world, self.log, partial)
         if self.world.main:
@@ -238,8 +241,8 @@ class Trainer:
         return NormalizedPolicy(self.get(name, seed, objective)[0], self.data(seed).stats, self.cfg.representation,
                                 self.suite.origin)
 
-    def pipeline(self, jobs: list[tuple[str, int, str | None]], after: dict[tuple[str, int], list[tuple]]
-                 ) -> tuple[dict[tuple[str, int], float], dict[tuple, object], float]:
+    def pipeline(self, jobs: list[tuple[str, int, str | None]], after: dict[tuple[str, int], list[tuple]],
+                 on_result=None) -> tuple[dict[tuple[str, int], float], dict[tuple, object], float]:
         """Train the (name, seed, objective) policies that have no checkpoint yet, longest first,
         and run each follow-up (fn, args) of after[(name, seed)] as fn(trainer, *args) as soon as
         that policy is trained: `cfg.jobs` at a time in spawned worker processes of `cfg.threads`
@@ -247,19 +250,23 @@ class Trainer:
         long ones; one after the other here with one job or under torchrun. `fn` must be a
         module-level function (it is pickled by name); a worker gets a copy of the trainer as a
         world of one. Returns the training seconds of each (name, seed), the follow-ups' results
-        by their args (which must be distinct), and the seconds until the last policy was trained."""
+        by their args (which must be distinct), and the seconds until the last policy was trained.
+        `on_result(args, value)`, if given, is called here as each follow-up's result comes in."""
         t0, todo, seconds, results, t_trained = time.perf_counter(), self._untrained(jobs), {}, {}, 0.0
 
         def trained(name, seed, el):
             seconds[name, seed] = el
             self.log("pretrain", run=name, seed=seed, train_s=el, done=f"{len(seconds)}/{len(todo)}",
-                     elapsed_s=time.perf_counter() - t0)
+                     since_start_s=time.perf_counter() - t0)
 
         if self.cfg.jobs < 2 or self.world.size > 1:
             for job in todo:
                 trained(*_train_one(self, *job))
             t_trained = time.perf_counter() - t0
-            results = {args: fn(self, *args) for follow in after.values() for fn, args in follow}
+            for fn, args in (job for follow in after.values() for job in follow):
+                results[args] = fn(self, *args)
+                if on_result is not None:
+                    on_result(args, results[args])
             return seconds, results, t_trained
         worker = dataclasses.replace(self, world=distributed.World())
         untrained = {(name, seed) for name, seed, _ in todo}
@@ -279,6 +286,8 @@ class Trainer:
                     args = pending.pop(future)
                     if args is not None:
                         results[args] = future.result()
+                        if on_result is not None:
+                            on_result(args, results[args])
                         continue
                     name, seed, el = future.result()
                     trained(name, seed, el)

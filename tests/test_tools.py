@@ -909,6 +909,8 @@ def test_the_rollout_gif_shows_every_task_side_by_side_and_a_finished_episode_ho
     (lambda r: r["runs"][0].update(avg_success=0.123), "avg_success is 0.123"),
     (lambda r: r["runs"].append(copy.deepcopy(r["runs"][0])), "a second run of the same policy"),
     (lambda r: r["runs"][0].pop("outcomes"), "lacks \\['outcomes'\\]"),
+    (lambda r: r["config"].pop("eval_seed"), "config.eval_seed: expected the run's setting, an integer, got None"),
+    (lambda r: r["config"].update(episodes_per_task=150), "runs of \\[.*\\] episodes per task, config.episodes_per_task says 150"),
 ])
 def test_a_file_whose_runs_contradict_what_it_says_is_refused_in_one_line(runs, tmp_path, tamper, message):
     res = json.loads(runs["both"].read_text())

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from evidence import study_tables
+from evidence import regime, study_tables
 from experiment import config, data, output_files, registry
 import experts
 import toy_env
@@ -72,7 +72,11 @@ def test_quick_run_writes_results_matching_the_schema(quick_run):
         assert (out / name).stat().st_size > 0, name
     assert len(list((out / "checkpoints").glob("*.pt"))) == 10
     assert not list(out.rglob("*.tmp")), "no temporary file may be left behind"
-    assert stdout.startswith("config {") and "| policy |" in stdout and "scripted expert" in stdout
+    assert "| policy |" in stdout and "scripted expert" in stdout
+    lines = stdout.rstrip().splitlines()  # the regime first and last, then the config
+    assert lines[0] == lines[-1] == regime.describe(res["config"]["train_steps"], quick=True)
+    assert lines[1].startswith("config {") and lines[-2].startswith("phase=done ")
+    assert claims.startswith("**Not the Claims table.** --quick") and "### Success rates, --quick: a smoke run" in stdout
 
 
 def test_workers_and_one_process_give_identical_results(quick_runs):
@@ -90,6 +94,42 @@ def test_a_rerun_that_loads_checkpoints_reproduces_their_numbers(quick_runs, tmp
                      str(quick_runs["both"] / "checkpoints"), "--out", str(tmp_path)])
     assert "phase=train " not in capsys.readouterr().out and again["checkpoints_reused"] == 2
     assert again["runs"] == [r for r in both["runs"] if r["seed"] == 0 and r["name"] in ("H=10", "H=20")]
+
+
+def test_evaluate_only_loads_every_checkpoint_and_refuses_a_missing_or_stale_one_before_any_work(quick_runs, tmp_path):
+    both = json.loads((quick_runs["both"] / "results.json").read_text())
+    ckpt = str(quick_runs["both"] / "checkpoints")
+    again = tt.main([*QUICK_RUN, "--jobs", "1", "--evaluate-only", "--policies", "H=10", "MoH{10,20,30}",
+                     "--ckpt-dir", ckpt, "--out", str(tmp_path / "loaded")])
+    assert again["policies_trained"] == 0 and again["runs"] == [
+        r for r in both["runs"] if r["seed"] == 0 and r["name"] in ("H=10", "MoH{10,20,30}")]
+    with pytest.raises(CheckpointError, match="^--evaluate-only: no checkpoint .*flow-H10-seed2.pt to load"):
+        tt.main([*QUICK_RUN, "--jobs", "1", "--evaluate-only", "--policies", "H=10", "--seeds", "2",
+                 "--ckpt-dir", ckpt, "--out", str(tmp_path / "missing")])
+    with pytest.raises(CheckpointError, match="trained with another config \\(differs in: train_steps\\)"):
+        tt.main([*QUICK_RUN, "--jobs", "1", "--evaluate-only", "--policies", "H=10", "--train-steps", "13",
+                 "--ckpt-dir", ckpt, "--out", str(tmp_path / "stale")])
+    assert not (tmp_path / "missing").exists() and not (tmp_path / "stale").exists()  # refused runs leave nothing
+
+
+def test_the_regime_line_reads_the_committed_learning_curve_and_says_a_short_run_is_a_demo():
+    levels = regime.curve_levels()
+    lo, hi = levels[2000]
+    line = regime.describe(2000)
+    assert line.startswith("regime: 2,000 steps a policy, a demo below the claims' 24,000")
+    assert f"reach {lo:.0f}–{hi:.0f} % here" in line and "docs/results.md" in line
+    assert regime.describe(24000).startswith("regime: 24,000 steps a policy, the recipe the claims are read at")
+    assert regime.short(2000).startswith("a demo: 2,000 steps")
+
+
+def test_the_pipeline_hands_each_evaluation_over_as_it_comes_in(monkeypatch):
+    """So that a run prints each policy's line when it is evaluated, not all of them at the end."""
+    trainer = training.Trainer(tt.Config(out="o", ckpt_dir="c", jobs=1), registry.SPECS)
+    monkeypatch.setattr(training.Trainer, "_untrained", lambda self, jobs: [])
+    seen = []
+    _, results, _ = trainer.pipeline([], {("H=10", 0): [(lambda t, x: x * 2, (1,)), (lambda t, x: x * 2, (2,))]},
+                                     lambda args, value: seen.append((args, value)))
+    assert seen == [((1,), 2), ((2,), 4)] and results == {(1,): 2, (2,): 4}
 
 
 def tiny_setup(seed=0):
