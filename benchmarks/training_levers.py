@@ -1,4 +1,4 @@
-"""Where a training step's time goes, and the levers that might shorten the plateau recipe.
+"""Where a training step's time goes, and the levers that might shorten the 24,000-step recipe.
 
 Not part of the reading order: a plain script for issue #26's levers, on the default model
 (width 32, depth 2) and the toy's data shapes, one torch thread as the run uses. Every comparison
