@@ -193,26 +193,35 @@ def certify(control: dict, reference: dict, added: dict | None = None, control_f
     `reference` holds: the same config but its folders, suite, tasks, and the same runs or studies
     record, every outcome and gate weight bit for bit.
 
-    `added` names the fields that the reference's newer code writes and the control's did not
-    ({"results": top-level keys, "config": keys, "runs": keys of each run}): they are left out of
-    the comparison, and the control must hold none of them. `control_fingerprint` stands in for a
-    control written before results recorded their provenance."""
+    `added` names the fields that one side's code writes and the other's did not (a setting or a
+    record added between the two commits: {"results": top-level keys, "config": keys, "runs": keys
+    of each run}); each must be held by exactly one of the two files, and is left out of the
+    comparison. `control_fingerprint` stands in for a control written before results recorded
+    their provenance."""
     added = added or {}
     unknown = set(added) - {"results", "config", "runs"}
     if unknown:
         raise ValueError(f"added: expected the sections 'results', 'config' and 'runs', got {sorted(unknown)}")
-    present = ([k for k in added.get("results", []) if k in control]
-               + [k for k in added.get("config", []) if k in control.get("config", {})]
-               + [k for r in control.get("runs", []) for k in added.get("runs", []) if k in r])
-    if present:
-        raise ValueError(f"added: the control holds {sorted(set(present))}; only fields its code did not write are left out")
+
+    def holds(res: dict, section: str, key: str) -> bool:
+        if section == "results":
+            return key in res
+        if section == "config":
+            return key in res.get("config", {})
+        return any(key in r for r in res.get("runs", []))
+
+    both = sorted(f"{section}.{key}" for section, keys in added.items() for key in keys
+                  if holds(control, section, key) == holds(reference, section, key))
+    if both:
+        raise ValueError(f"added: {both} held by both files or by neither; only a field one side's code "
+                         "did not write is left out")
     drop = lambda d, keys: {k: v for k, v in d.items() if k not in keys}  # noqa: E731
     for path in ("suite", "suite_key", "tasks", "runs", "studies", "config"):
-        a, b = control.get(path), None if path in added.get("results", []) else reference.get(path)
+        a, b = ((None if path in added.get("results", []) else res.get(path)) for res in (control, reference))
         if path == "config":
-            a, b = (drop(c, ("out", "ckpt_dir", *added.get("config", []))) for c in (a, b))
-        if path == "runs" and b is not None:
-            b = [drop(r, added.get("runs", [])) for r in b]
+            a, b = (drop(c, ("out", "ckpt_dir", *added.get("config", []))) for c in (control["config"], reference["config"]))
+        if path == "runs" and a is not None:
+            a, b = ([drop(r, added.get("runs", [])) for r in runs] for runs in (a, b))
         if a != b:
             raise ValueError(f"{path}: the control differs from its reference; the two codes do not compute the same")
     fingerprint = control["provenance"]["fingerprint"] if "provenance" in control else control_fingerprint

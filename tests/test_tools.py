@@ -509,19 +509,24 @@ def test_a_certified_fingerprint_has_a_committed_control_that_holds_its_referenc
     assert "provenance" not in control or not control["provenance"]["commit"].endswith("+dirty")  # it ran from a commit
 
 
-def test_certify_leaves_out_only_fields_the_control_never_wrote_and_needs_a_fingerprint_for_an_old_control(runs):
-    """A field the newer code adds is left out of the comparison only where the control lacks it, so
-    that naming a field in 'added' cannot hide a difference in it."""
+def test_certify_leaves_out_only_fields_one_side_never_wrote_and_needs_a_fingerprint_for_an_old_control(runs):
+    """A field one side's code adds is left out of the comparison only where the other side lacks
+    it, so that naming a field in 'added' cannot hide a difference in it; either side may be newer."""
     both = json.loads(runs["both"].read_text())
     old = {k: v for k, v in both.items() if k != "provenance"}
     old["runs"] = [{k: v for k, v in r.items() if k != "throughput"} for r in both["runs"]]
     with pytest.raises(ValueError, match="^runs: the control differs"):
         comparable.certify(old, both, control_fingerprint="0" * 16)
     comparable.certify(old, both, {"runs": ["throughput"]}, control_fingerprint="0" * 16)
-    with pytest.raises(ValueError, match="^added: the control holds \\['throughput'\\]"):
+    with pytest.raises(ValueError, match="^added: \\['runs.throughput'\\] held by both files or by neither"):
         comparable.certify({**old, "runs": both["runs"]}, both, {"runs": ["throughput"]}, control_fingerprint="0" * 16)
     with pytest.raises(ValueError, match="^control_fingerprint: the control records no provenance"):
         comparable.certify(old, both, {"runs": ["throughput"]})
+    newer = {**both, "config": {**both["config"], "a_new_flag": False}, "provenance": {**both["provenance"],
+                                                                                       "fingerprint": "f" * 16}}
+    with pytest.raises(ValueError, match="^config: the control differs"):
+        comparable.certify(newer, both)
+    comparable.certify(newer, both, {"config": ["a_new_flag"]})
 
 
 def test_scale_points_choose_the_policies_a_scale_batch_trains_and_bad_labels_are_refused():
