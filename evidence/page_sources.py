@@ -360,6 +360,7 @@ SOURCES = {
     "bench2": committed("perf/bench_moh-2.md"),
     "levers": committed("perf/latency_levers.md"),
     "training-levers": committed("perf/training_levers.md"),
+    "block-mask": committed("perf/block_mask.md"),
     "timings": committed("perf/timings.md"),
     "decisive-claims": decisive("claims"),
     "decisive-verdicts": decisive_verdicts,

@@ -172,7 +172,7 @@ class Config:
 
 QUICK = dict(demos_per_task=3, episodes_per_task=3, width=16, depth=1, heads=2, flow_steps=2, train_steps=12,
              batch_size=16, warmup_steps=2, dynamic_r=[1.0, 1.4], film_every=12)
-PRESETS = {"24000-steps": dict(train_steps=24_000)}  # docs/benchmark.md, decision 4 (the largest compute measured)
+PRESETS = {"24000-steps": dict(train_steps=24_000)}  # docs/benchmark.md, decision 4 (no plateau: 48,000 still gains)
 RENAMED = {"plateau": "24000-steps"}  # until 2026-12-22; 24,000 steps is no plateau the learning curve showed
 
 
