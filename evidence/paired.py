@@ -337,5 +337,10 @@ if __name__ == "__main__":
         raise SystemExit(f"error: {e}") from None
     print(f"| {sys.argv[2]} ({sys.argv[1]}) − {sys.argv[4]} ({sys.argv[3]}) | diff (points) | 95% interval |\n"
           "| --- | --- | --- |")
+    flagged = [c["task"] for c in rows if at_ceiling(runs, ("a", "b"), c["task"])]
     for c in rows:
-        print(f"| {c['task']} | {100 * c['diff']:+.1f} | [{100 * c['ci95'][0]:+.1f}, {100 * c['ci95'][1]:+.1f}] |")
+        mark = " ‡" if c["task"] in flagged else ""
+        print(f"| {c['task']}{mark} | {100 * c['diff']:+.1f} | [{100 * c['ci95'][0]:+.1f}, {100 * c['ci95'][1]:+.1f}] |")
+    if flagged:
+        print(f"\n‡ both at ≥ {100 * CEILING:.0f} % (or both ≤ {100 - 100 * CEILING:.0f} %) success: a ceiling, where a "
+              "difference has no room to show.")
