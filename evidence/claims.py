@@ -132,17 +132,20 @@ def default_claims(result: dict, task_of: dict | None = None, primary: bool = Tr
             claim = f"{claim} (throughput {throughput(a):.1f} against {throughput(b):.0f})"
         task = (task_of or {}).get(task, task)
         (c,) = paired.compare(runs, a, b, tasks, only=[task])
-        verdict = paired.verdict(c["ci95"], sign, kind)
         ceiling = task != "average" and paired.at_ceiling(runs, (a, b), task)
-        if ceiling and verdict in ("level", "undecided"):  # no room for the claimed difference to show
-            verdict = CEILING
         rows.append({"id": cid, "claim": claim, "paper": paper, "kind": kind, "sign": sign, **c,
-                     "verdict": verdict, "ceiling": ceiling})
+                     "verdict": at_ceiling_reads(paired.verdict(c["ci95"], sign, kind), ceiling), "ceiling": ceiling})
 
     adjusted = family.adjust(rows, lambda row: _outcomes_of(result, row)) if primary else {}
     for row in rows:
         row["family"] = adjusted.get(row["id"])  # None: a secondary row
     return rows
+
+
+def at_ceiling_reads(verdict: str, ceiling: bool) -> str:
+    """A verdict read on a task at a ceiling: level or undecided there is `CEILING` (no room for the
+    claimed difference to show); a decided one stands."""
+    return CEILING if ceiling and verdict in ("level", "undecided") else verdict
 
 
 def _outcomes_of(result: dict, row: dict):
@@ -314,9 +317,10 @@ def family_cell(row: dict | None) -> str:
     return f"**{row['verdict']}** (Holm p = {row['p_holm']:.3f})"
 
 
-def _default_lines(result: dict, task_of: dict | None = None, primary: bool = True) -> list[str]:
+def _default_lines(result: dict, rows: list[dict], primary: bool = True) -> list[str]:
+    """The Claims table's lines of `rows` (`default_claims` of `result`)."""
     out = []
-    for row in default_claims(result, task_of, primary):
+    for row in rows:
         ours = f"{row['a']} − {row['b']} on {row['task']}: {_pts(row)}" + (" ‡" if row["ceiling"] else "")
         fam = [family_cell(row["family"])] if primary else []
         out.append("| " + " | ".join([row["id"], row["claim"], row["paper"], ours, f"**{row['verdict']}**", *fam,
@@ -360,7 +364,7 @@ def maze_claims_markdown(result: dict | None, missing: list[str] = ()) -> str:
     if sorted(result["tasks"]) != sorted(MAZE_TASKS.values()):
         raise ValueError(f"result: expected the mazes {sorted(MAZE_TASKS.values())} joined, got tasks {result['tasks']}")
     cfg = result["config"]
-    lines += _default_lines(result, MAZE_TASKS, primary=False)
+    lines += _default_lines(result, default_claims(result, MAZE_TASKS, primary=False), primary=False)
     return ("\n".join(lines) + f"\n\nPointMaze Medium and Large, {cfg['episodes_per_task']} episodes per maze from "
             f"seed {cfg['eval_seed']}; C1a on the shorter maze, C1b on the longer, the rest on the average over the "
             f"two; intervals over {_spread(cfg)} (`evidence/paired.py`); δ = {100 * paired.MARGIN:.0f} points, as the toy's.\n")
@@ -382,7 +386,8 @@ def claims_markdown(result: dict, studies_results: list[dict] = ()) -> str:
             seeds_of.append((sorted(rows), group))
     cfg = result["config"]
     delta = 100 * paired.MARGIN
-    lines = _header() + _default_lines(result)
+    default_rows = default_claims(result)
+    lines = _header() + _default_lines(result, default_rows)
     for cid, claim, study, paper in STUDY_CLAIMS:
         row = decided.get(cid)
         lines.append(f"| {cid} | {claim} | {paper} | {row['ours']} | **{row['verdict']}** | secondary | "
@@ -397,7 +402,7 @@ def claims_markdown(result: dict, studies_results: list[dict] = ()) -> str:
                if any(row["verdict"] == "interim" for row in decided.values()) else "")
             + (f"; ‡ both policies at ≥ {100 * paired.CEILING:.0f} % (or ≤ {100 - 100 * paired.CEILING:.0f} %) on the "
                f"task, a ceiling: a level or undecided interval there reads **{CEILING}**"
-               if any(row["ceiling"] for row in default_claims(result)) else "")
+               if any(row["ceiling"] for row in default_rows) else "")
             + f". The family-wise column reads {', '.join(family.FAMILY)} together by Holm's step-down at "
             f"{100 * (1 - family.ALPHA):.0f} % family-wise (docs/decisions.md, \"The primary family\"); every other "
             "row is secondary, read at its own 95 %, and every other interval on the pages is exploratory.\n")
@@ -416,9 +421,9 @@ def family_markdown(result: dict) -> str:
         lines.append(f"| {row['id']} | {_pts(row)} | {row['verdict']} | {f['p']:.4f} | {at} | {f['p_holm']:.4f} | "
                      f"**{f['verdict']}** |")
     wide = family.adjust(rows, lambda r: _outcomes_of(result, r), names=[r["id"] for r in rows])
-    ceiling = {r["id"] for r in rows if r["ceiling"]}
-    shown = lambda cid, v: CEILING if cid in ceiling and v in ("level", "undecided") else v  # noqa: E731
-    check = ", ".join(f"{cid} {shown(cid, v['verdict'])} (Holm p = {v['p_holm']:.3f})" for cid, v in wide.items())
+    ceiling = {r["id"]: r["ceiling"] for r in rows}
+    check = ", ".join(f"{cid} {at_ceiling_reads(v['verdict'], ceiling[cid])} (Holm p = {v['p_holm']:.3f})"
+                      for cid, v in wide.items())
     return ("\n".join(lines) + f"\n\nThe same step-down over all {len(rows)} rows C1a–C4b, a larger family than the one "
             f"named: {check}.\n")
 

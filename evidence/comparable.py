@@ -66,13 +66,18 @@ def load(path: str | Path, kind: str | None = None) -> dict:
     return result
 
 
-def _runs_hold_what_they_say(runs: list, tasks: list, label: str, where: str) -> None:
+def _runs_hold_what_they_say(runs: list, tasks: list, episodes: int, label: str, where: str) -> None:
+    """`validate` for each run of `runs`: its fields, no duplicate, the config's `episodes` per task,
+    0/1 outcomes of the length it states, rates that are their outcomes' means."""
     keys = set()
     for i, r in enumerate(runs):
         name = f"{label}: {where}[{i}] ({r.get('name')!r}, seed {r.get('seed')})"
         missing = [k for k in ("name", "seed", "execution", "outcomes", "success", "avg_success") if k not in r]
         if missing:
             raise ValueError(f"{name}: lacks {missing}")
+        if r.get("episodes_per_task", episodes) != episodes:
+            raise ValueError(f"{name}: runs of [{r['episodes_per_task']}] episodes per task, "
+                             f"config.episodes_per_task says {episodes}")
         key = (r["name"], r["seed"], r["execution"], r.get("r"), r.get("n_exec"))
         if key in keys:
             raise ValueError(f"{name}: a second run of the same policy, seed and execution")
@@ -106,21 +111,14 @@ def validate(result: dict, label: str = "results") -> None:
         value = cfg.get(key)
         if isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "eval_seed" else 1):
             raise ValueError(f"{label}: config.{key}: expected the run's setting, an integer, got {value!r}")
-    for where, runs in [("runs", result.get("runs", []))] + [(f"studies.{k}.runs", v["runs"]) for k, v in
-                                                              result.get("studies", {}).items()
-                                                              if isinstance(v, dict) and "runs" in v]:
-        stated = {r.get("episodes_per_task") for r in runs} - {None}
-        if stated - {cfg["episodes_per_task"]}:
-            raise ValueError(f"{label}: {where}: runs of {sorted(stated)} episodes per task, "
-                             f"config.episodes_per_task says {cfg['episodes_per_task']}")
     if "runs" in result:
-        _runs_hold_what_they_say(result["runs"], tasks, label, "runs")
+        _runs_hold_what_they_say(result["runs"], tasks, cfg["episodes_per_task"], label, "runs")
         held = sorted({r["seed"] for r in result["runs"]})
         if held != sorted(seeds):
             raise ValueError(f"{label}: config.seeds says {seeds}, its runs hold training seeds {held}")
     for study, rec in result.get("studies", {}).items():
         if isinstance(rec, dict) and "runs" in rec:
-            _runs_hold_what_they_say(rec["runs"], tasks, label, f"studies.{study}.runs")
+            _runs_hold_what_they_say(rec["runs"], tasks, cfg["episodes_per_task"], label, f"studies.{study}.runs")
             extra = sorted({r["seed"] for r in rec["runs"]} - set(seeds))
             if extra:
                 raise ValueError(f"{label}: studies.{study}: runs of training seeds {extra} not in config.seeds {seeds}")

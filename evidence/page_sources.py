@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from evidence import claims, comparable, figures, learning_curve, merge, paired, scale_winners, study_tables, tables
 from experiment import registry
 from experiment.registry import needs
@@ -160,8 +162,7 @@ def ceilings() -> str:
     tasks, n_exec = merged["tasks"], merged["config"]["n_exec"]
     runs = [r for r in merged["runs"] if r["execution"] == "fixed" and r["n_exec"] == n_exec]
     names = list(dict.fromkeys(r["name"] for r in runs))
-    rate = lambda name, t: 100 * sum(r["success"][t] for r in runs if r["name"] == name) / len(  # noqa: E731
-        [r for r in runs if r["name"] == name])
+    rate = lambda name, t: 100 * np.mean([r["success"][t] for r in runs if r["name"] == name])  # noqa: E731
     lines = ["| task | " + " | ".join(names) + " | every single horizon at a ceiling |",
              "| --- " * (len(names) + 2) + "|"]
     for t in tasks:

@@ -185,6 +185,12 @@ CEILING = 0.95
 is at a ceiling (a floor): there a difference has no room to show, and "level" says nothing."""
 
 
+def ceiling_note() -> str:
+    """What the ‡ on a comparison at a ceiling means, as every table's footnote says it."""
+    return (f"‡ both policies at ≥ {100 * CEILING:.0f} % (or both ≤ {100 - 100 * CEILING:.0f} %) success on this task: "
+            "a ceiling, where a difference has no room to show.")
+
+
 def at_ceiling(runs: list[dict], names, task: str) -> bool:
     """Whether every policy of `names` has a mean success (over its training seeds) of at least
     CEILING, or every one at most 1 - CEILING, on `task` ("average": the average over tasks)."""
@@ -342,5 +348,4 @@ if __name__ == "__main__":
         mark = " ‡" if c["task"] in flagged else ""
         print(f"| {c['task']}{mark} | {100 * c['diff']:+.1f} | [{100 * c['ci95'][0]:+.1f}, {100 * c['ci95'][1]:+.1f}] |")
     if flagged:
-        print(f"\n‡ both at ≥ {100 * CEILING:.0f} % (or both ≤ {100 - 100 * CEILING:.0f} %) success: a ceiling, where a "
-              "difference has no room to show.")
+        print("\n" + ceiling_note())

@@ -47,9 +47,9 @@ def describe(train_steps: int, quick: bool = False, folder: Path = CURVE) -> str
     if quick:
         return (f"regime: --quick, {train_steps:,} steps a policy: a smoke run of every code path; its numbers "
                 "mean nothing")
-    if train_steps >= RECIPE_STEPS:
-        if train_steps == RECIPE_STEPS:
-            return f"regime: {train_steps:,} steps a policy, the recipe the claims are read at (--preset {RECIPE}; docs/results.md)"
+    if train_steps == RECIPE_STEPS:
+        return f"regime: {train_steps:,} steps a policy, the recipe the claims are read at (--preset {RECIPE}; docs/results.md)"
+    if train_steps > RECIPE_STEPS:
         return (f"regime: {train_steps:,} steps a policy, {train_steps / RECIPE_STEPS:.1f}x the claims' recipe of "
                 f"{RECIPE_STEPS:,} (docs/results.md)")
     levels = curve_levels(folder)

@@ -77,8 +77,7 @@ def comparison_table(comparisons: list[dict], tasks: list[str], runs: list[dict]
         seeds = [str(next(iter(cells.values()))["seeds"])] if seeds_column else []
         lines.append(_row([f"{a} − {b}", *shown, *seeds]))
     if flagged:
-        lines.append(f"\n‡ both policies at ≥ {100 * paired.CEILING:.0f} % (or both ≤ {100 - 100 * paired.CEILING:.0f} %) "
-                     "success on this task: a ceiling, where a difference has no room to show.")
+        lines.append("\n" + paired.ceiling_note())
     return "\n".join(lines)
 
 
