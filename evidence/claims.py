@@ -428,6 +428,24 @@ def family_markdown(result: dict) -> str:
             f"named: {check}.\n")
 
 
+def family_plan(result: dict) -> str:
+    """For each row of the family: the training seeds (at the run's episodes) that would bring its
+    interval at Holm's strictest step, 1 - ALPHA / m, to +-delta/2, on this run's variance
+    components (`paired.plan_range`: the estimate and the seed variance's 95 % range)."""
+    rows = [r for r in default_claims(result) if r["family"]]
+    confidence = 1 - family.ALPHA / len(family.FAMILY)
+    say = lambda plan: "over 100" if plan is None else str(plan[0])  # noqa: E731
+    lines = [f"| | ours, points [95% interval] | seeds for ±{100 * paired.MARGIN / 2:.0f} point at "
+             f"{100 * confidence:.1f} % (95 % range) |", "| --- | --- | --- |"]
+    for row in rows:
+        low, mid, high = paired.plan_range(*_outcomes_of(result, row), paired.MARGIN / 2, confidence=confidence,
+                                           episode_factors=(1,))
+        lines.append(f"| {row['id']} | {_pts(row)} | {say(mid)} ({say(low)} to {say(high)}) |")
+    cfg = result["config"]
+    return ("\n".join(lines) + f"\n\nOn the variance components of training seeds {seed_list(cfg['seeds'])}, "
+            f"{cfg['episodes_per_task']} episodes per task.\n")
+
+
 # The short form of the Claims table (README): each claim in a few words and the rule its verdict uses.
 SHORT = {"C1a": "short horizon wins on the shortest task", "C1b": "long horizon wins on the longest task",
          "C2": "MoH{10,20,30} beats the best single horizon", "C3": "dense MoH{3..30} beats MoH{10,20,30}",

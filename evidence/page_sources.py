@@ -149,6 +149,11 @@ def _regime_reading(steps: int) -> str:
             f"{read['top']:,} steps, {verdict}")
 
 
+def family_plan_page() -> str:
+    """The seeds the family's rows would need at a longer regime (`claims.family_plan`), on the decisive runs."""
+    return claims.family_plan(_decisive_merged())
+
+
 def family_page() -> str:
     """The primary family's step-down on the decisive runs (`claims.family_markdown`)."""
     return claims.family_markdown(_decisive_merged())
@@ -367,6 +372,7 @@ SOURCES = {
     "decisive-verdicts": decisive_verdicts,
     "bottom-line": bottom_line,
     "family": family_page,
+    "family-plan": family_plan_page,
     "ceilings": ceilings,
     "decisive": decisive("tables"),
     "decisive-gate": decisive_gate,
