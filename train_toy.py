@@ -10,6 +10,8 @@ Inference"):
 
     python train_toy.py            # the demo (flow matching): its wall_s in docs/performance.md
     python train_toy.py --quick    # a smoke run through every code path, seconds
+    python train_toy.py --preset 24000-steps --evaluate-only --ckpt-dir results/checkpoints/24000-steps-seed0 \
+        --eval-seed 500000         # the shipped well-trained policies, evaluated without training
     torchrun --standalone --nproc_per_node=2 train_toy.py   # data parallel (experiment/distributed.py)
 """
 
@@ -26,7 +28,7 @@ import torch
 import experts
 from evidence import claims, figures, regime, study_tables, tables
 from experiment import distributed, output_files, provenance, studies
-from experiment.checkpoints import CheckpointError
+from experiment.checkpoints import CheckpointError, check_manifest
 from experiment.config import Config
 from experiment.config import parse_config as _parse_config
 from experiment.registry import DENSE, MATCHED_EXEC, POLICIES, SINGLES, SPECS, dynamic_label, fixed_label
@@ -67,7 +69,8 @@ def main(argv: list[str] | None = None, suite=experts.TOY) -> dict:
         world = distributed.init_from_env()  # this process's place under torchrun (a world of one otherwise)
         world.shard(cfg.batch_size)  # the global batch must split evenly over the ranks
         if world.main:  # the run owns its folders while it runs; then the temporaries a killed write left go
-            output_files.prepare_output(cfg.out, cfg.ckpt_dir, locks=locks, created=created)
+            folders = [cfg.out] if cfg.evaluate_only else [cfg.out, cfg.ckpt_dir]  # a run that trains nothing
+            output_files.prepare_output(*folders, locks=locks, created=created)  # only reads --ckpt-dir
     except ValueError as e:
         for lock in locks:
             lock.release()
@@ -108,7 +111,8 @@ def _run(cfg: Config, world: distributed.World, suite, identity: dict) -> dict:
         data_s=phases.seconds["demonstrations"])
     if cfg.study:
         return _run_studies(cfg, tasks, trainer, t_start, identity)
-    if cfg.evaluate_only:  # every checkpoint loaded (key, tensors, statistics) before any other work
+    if cfg.evaluate_only:  # every checkpoint loaded (manifest, key, tensors, statistics) before any other work
+        check_manifest(cfg.ckpt_dir)
         for seed in cfg.seeds:
             for name in cfg.policies:
                 trainer.get(name, seed)
@@ -227,7 +231,7 @@ def write_default_run(result: dict, files: output_files.ResultSet, phases: "Phas
     if claims.decidable(result):
         steps, quick = cfg["train_steps"], cfg["quick"]
         said = "" if steps >= regime.RECIPE_STEPS and not quick else (
-            f"**Not the Claims table.** {regime.describe(steps, quick)[len('regime: '):]}.\n\n")
+            f"**Not the Claims table.** {regime.sentence(steps, quick)}.\n\n")
         output_files.write_text(files.path("claims.md"), said + claims.claims_markdown(result))
     output_files.write_json(files.path("results.json"), result)
     return md

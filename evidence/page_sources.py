@@ -354,6 +354,53 @@ def scale_winners_page() -> str:
     return scale_winners.scale_winners_markdown(merged["studies"]["scale"]["runs"])
 
 
+SHIPPED = "results/checkpoints/24000-steps-seed0"  # the quick start's well-trained policies (train_toy.py's docstring)
+
+
+def _outcomes(run: dict, tasks: list[str]) -> np.ndarray:
+    return np.concatenate([np.asarray(run["outcomes"][t]) for t in tasks])
+
+
+def host_measurement() -> str:
+    """The same training (seed 0, the five default policies at 24,000 steps, 0452275's code) on two
+    hosts, every policy and execution on the decisive episodes: the committed decisive batch s0-1
+    (its seed 0) against the retraining whose checkpoints are shipped (SHIPPED/trained.json), and
+    those checkpoints evaluated by today's code with --evaluate-only (SHIPPED/evaluated.json)."""
+
+    there = comparable.load(ROOT / "results/decisive/s0-1.json", "runs")
+    here = comparable.load(ROOT / SHIPPED / "trained.json", "runs")
+    now = comparable.load(ROOT / SHIPPED / "evaluated.json", "runs")
+    for name, res in (("trained.json", here), ("evaluated.json", now)):
+        if res["config"]["eval_seed"] != there["config"]["eval_seed"] or res["config"]["seeds"] != [0]:
+            raise ValueError(f"{SHIPPED}/{name}: expected training seed 0 on the decisive episodes "
+                             f"(eval_seed {there['config']['eval_seed']}), got seeds {res['config']['seeds']}, "
+                             f"eval_seed {res['config']['eval_seed']}")
+    tasks = there["tasks"]
+
+    def by_label(res):
+        return {(r["name"], r["n_exec"]): r for r in res["runs"] if r["seed"] == 0}
+
+    a, b, c = by_label(there), by_label(here), by_label(now)
+    if set(a) != set(b) or set(b) != set(c):
+        raise ValueError(f"{SHIPPED}: its runs are not the decisive batch's: {sorted(set(a) ^ set(b) | set(b) ^ set(c))}")
+    rows = ["| policy, training seed 0 | decisive batch s0-1 (its host) | retrained on another host | "
+            "difference (points) | episodes that differ | the shipped checkpoints, today's code |",
+            "| --- | --- | --- | --- | --- | --- |"]
+    gaps = []
+    for label in a:  # in the decisive file's order
+        x, y, z = (_outcomes(r[label], tasks) for r in (a, b, c))
+        gaps.append(100 * (y.mean() - x.mean()))
+        same = "the same, every episode" if np.array_equal(y, z) else \
+            f"{100 * z.mean():.1f} ({int((y != z).sum())} episodes differ)"
+        rows.append(f"| {a[label]['name']} | {100 * x.mean():.1f} | {100 * y.mean():.1f} | {gaps[-1]:+.1f} | "
+                    f"{int((x != y).sum())} of {len(x)} | {same} |")
+    return ("\n".join(rows) + f"\n\nAverage success over the five tasks, {there['config']['episodes_per_task']} "
+            f"episodes each from {there['config']['eval_seed']:,}; the retraining from {here['provenance']['commit']} "
+            f"(fingerprint {here['provenance']['fingerprint']}), the checkpoints evaluated from "
+            f"{now['provenance']['commit']} (fingerprint {now['provenance']['fingerprint']}). Largest difference "
+            f"between the hosts: {max(gaps, key=abs):+.1f} points; mean {np.mean(gaps):+.1f}.")
+
+
 def committed(name: str):
     """A table a benchmark printed, committed as it printed it."""
     return lambda: (ROOT / "results" / name).read_text().strip()

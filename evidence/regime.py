@@ -44,23 +44,30 @@ def _level(levels: dict, steps: int) -> str:
 
 def describe(train_steps: int, quick: bool = False, folder: Path = CURVE) -> str:
     """One line: the run's regime and where it stands against the claims' recipe."""
+    return "regime: " + sentence(train_steps, quick, folder)
+
+
+def sentence(train_steps: int, quick: bool = False, folder: Path = CURVE) -> str:
+    """`describe`'s line without its "regime: ", for a page that says it in its own words."""
     if quick:
-        return (f"regime: --quick, {train_steps:,} steps a policy: a smoke run of every code path; its numbers "
-                "mean nothing")
+        return f"--quick, {train_steps:,} steps a policy: a smoke run of every code path; its numbers mean nothing"
     if train_steps == RECIPE_STEPS:
-        return f"regime: {train_steps:,} steps a policy, the recipe the claims are read at (--preset {RECIPE}; docs/results.md)"
+        return f"{train_steps:,} steps a policy, the recipe the claims are read at (--preset {RECIPE}; docs/results.md)"
     if train_steps > RECIPE_STEPS:
-        return (f"regime: {train_steps:,} steps a policy, {train_steps / RECIPE_STEPS:.1f}x the claims' recipe of "
+        return (f"{train_steps:,} steps a policy, {train_steps / RECIPE_STEPS:.1f}x the claims' recipe of "
                 f"{RECIPE_STEPS:,} (docs/results.md)")
-    levels = curve_levels(folder)
+    try:
+        levels, missing = curve_levels(folder), "the learning curve is not in this checkout"
+    except ValueError as e:  # a damaged curve file is named, not a traceback before the run's first line
+        levels, missing = {}, f"the learning curve cannot be read: {e}"
     if train_steps in levels and RECIPE_STEPS in levels:
         measured = (f"on the learning curve's validation episodes the single horizons reach {_level(levels, train_steps)} "
                     f"here and {_level(levels, RECIPE_STEPS)} at {RECIPE_STEPS:,}")
     elif RECIPE_STEPS in levels:
         measured = f"the single horizons reach {_level(levels, RECIPE_STEPS)} at {RECIPE_STEPS:,} on the learning curve"
     else:
-        measured = "the learning curve is not in this checkout"
-    return (f"regime: {train_steps:,} steps a policy, a demo below the claims' {RECIPE_STEPS:,} ({measured}); its "
+        measured = missing
+    return (f"{train_steps:,} steps a policy, a demo below the claims' {RECIPE_STEPS:,} ({measured}); its "
             "ordering of the policies need not be the decisive runs' — the claims are read in docs/results.md")
 
 

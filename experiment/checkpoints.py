@@ -1,12 +1,15 @@
 """Checkpoints for `train_toy.py`: written atomically, loaded with weights_only=True, and refused
-with a clear message when they are unreadable or were trained with another config; and a policy's
-training state part-way (`Partial`), so that a killed run goes on from where it was.
+with a clear message when they are unreadable or were trained with another config; a policy's
+training state part-way (`Partial`), so that a killed run goes on from where it was; and the
+manifest of a folder of checkpoints shipped in the repository (`write_manifest`, `check_manifest`):
+the commit and code fingerprint that trained them and each file's sha256.
 
 Reading order: plumbing; nothing here is the method.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 from dataclasses import dataclass, field
@@ -112,3 +115,65 @@ class Partial:
 
     def remove(self) -> None:
         self.path.unlink(missing_ok=True)
+
+
+MANIFEST = "manifest.json"  # beside shipped checkpoints: where they came from, and each file's sha256
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def write_manifest(folder: Path, trained_by: Path, about: str) -> dict:
+    """Write `folder`/manifest.json for the checkpoints (*.pt) in `folder`: the commit and code
+    fingerprint of the run that trained them (`trained_by`, its results.json, committed beside them),
+    its preset and seeds, and each file's size and sha256."""
+    folder, trained_by = Path(folder), Path(trained_by)
+    run = json.loads(trained_by.read_text())
+    files = sorted(folder.glob("*.pt"))
+    if not files:
+        raise ValueError(f"folder: expected checkpoints (*.pt) in {str(folder)!r}, found none")
+    manifest = {"about": about, "trained_by": trained_by.name, "commit": run["provenance"]["commit"],
+                "fingerprint": run["provenance"]["fingerprint"], "preset": run["config"]["preset"],
+                "seeds": run["config"]["seeds"], "policies": run["config"]["policies"],
+                "files": {p.name: {"bytes": p.stat().st_size, "sha256": _sha256(p)} for p in files}}
+    atomic_write(folder / MANIFEST, lambda tmp: Path(tmp).write_text(json.dumps(manifest, indent=1) + "\n"))
+    return manifest
+
+
+def check_manifest(folder: Path) -> dict | None:
+    """The manifest of `folder` once every checkpoint in it is the file it lists (same sha256, none
+    missing, none unlisted); None if the folder has no manifest. A file changed since it was
+    shipped is refused here, before its key is read."""
+    path = Path(folder) / MANIFEST
+    if not path.exists():
+        return None
+    try:
+        listed = json.loads(path.read_text())["files"]
+    except Exception as e:
+        raise CheckpointError(f"cannot read {path} ({type(e).__name__})") from None
+    present = {p.name for p in Path(folder).glob("*.pt")}
+    if present != set(listed):
+        raise CheckpointError(f"{path} lists {sorted(listed)} but the folder holds {sorted(present)}")
+    for name, entry in sorted(listed.items()):
+        if _sha256(Path(folder) / name) != entry["sha256"]:
+            raise CheckpointError(f"checkpoint {Path(folder) / name} is not the file {path} lists (its sha256 "
+                                  "differs): it changed since it was shipped")
+    return json.loads(path.read_text())
+
+
+def main(argv: list[str] | None = None) -> None:
+    import argparse
+    parser = argparse.ArgumentParser(prog="python -m experiment.checkpoints",
+                                     description="write the manifest of a folder of shipped checkpoints")
+    parser.add_argument("folder")
+    parser.add_argument("--trained-by", required=True, help="the results.json of the run that trained them")
+    parser.add_argument("--about", required=True, help="one sentence: what these checkpoints are")
+    args = parser.parse_args(argv)
+    manifest = write_manifest(Path(args.folder), Path(args.trained_by), args.about)
+    print(f"{Path(args.folder) / MANIFEST}: {len(manifest['files'])} checkpoints from {manifest['commit']} "
+          f"(fingerprint {manifest['fingerprint']})")
+
+
+if __name__ == "__main__":
+    main()

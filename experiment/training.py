@@ -207,17 +207,22 @@ class Trainer:
             raise ValueError(f"policy: expected one of {list(self.specs)}, got {name!r}")
         return self.specs[name]
 
-    def get(self, name: str, seed: int, objective: str | None = None) -> tuple[MoHPolicy, bool]:
-        """Policy `name` trained with `seed` (and `objective`, None for --objective): loaded from
-        its checkpoint when one matches, else trained (going on from the partial state a killed run
-        left, `checkpoints.Partial`) and saved. Returns (policy, was_cached)."""
+    def key(self, name: str, seed: int, objective: str | None = None) -> tuple[PolicyConfig, object, dict, Path]:
+        """Policy `name`'s config, its training config (`for_objective`), the key its checkpoint must
+        hold (`train_key` and the suite's) and the checkpoint's path: what `get` loads or trains."""
         spec = self.spec(name)
         cfg = for_objective(self.cfg, objective, spec)
         pcfg = PolicyConfig(obs_dim=self.suite.obs_dim, act_dim=self.suite.act_dim, objective=cfg.objective,
                             width=cfg.width, depth=cfg.depth, heads=cfg.heads, context_tokens=cfg.context_tokens,
                             flow_steps=cfg.flow_steps, **{k: v for k, v in spec.items() if k not in RUN_OVERRIDES})
         key = {**train_key(pcfg, cfg, seed, self.world.size), **self.suite.key()}
-        path = checkpoint_path(name, cfg, seed)
+        return pcfg, cfg, key, checkpoint_path(name, cfg, seed)
+
+    def get(self, name: str, seed: int, objective: str | None = None) -> tuple[MoHPolicy, bool]:
+        """Policy `name` trained with `seed` (and `objective`, None for --objective): loaded from
+        its checkpoint when one matches, else trained (going on from the partial state a killed run
+        left, `checkpoints.Partial`) and saved. Returns (policy, was_cached)."""
+        pcfg, cfg, key, path = self.key(name, seed, objective)
         data = self.data(seed)
         loaded = load_checkpoint(path, key)
         if loaded is not None:

@@ -112,6 +112,28 @@ def test_evaluate_only_loads_every_checkpoint_and_refuses_a_missing_or_stale_one
     assert not (tmp_path / "missing").exists() and not (tmp_path / "stale").exists()  # refused runs leave nothing
 
 
+def test_shipped_checkpoints_are_only_read_and_a_file_that_changed_since_its_manifest_is_refused(quick_runs, tmp_path):
+    import shutil
+    from experiment.checkpoints import MANIFEST, write_manifest
+    shipped = tmp_path / "shipped"
+    shutil.copytree(quick_runs["both"] / "checkpoints", shipped, ignore=shutil.ignore_patterns(".*"))
+    shutil.copy(quick_runs["both"] / "results.json", shipped / "trained.json")
+    manifest = write_manifest(shipped, shipped / "trained.json", "quick checkpoints")
+    assert set(manifest["files"]) == {p.name for p in shipped.glob("*.pt")} and manifest["seeds"] == [0, 1]
+    run = [*QUICK_RUN, "--jobs", "1", "--evaluate-only", "--policies", "H=10", "--ckpt-dir", str(shipped)]
+    before = sorted(p.name for p in shipped.iterdir())
+    assert tt.main([*run, "--out", str(tmp_path / "read")])["policies_trained"] == 0
+    assert sorted(p.name for p in shipped.iterdir()) == before  # no lock, no temporary: the folder is only read
+    victim = shipped / "flow-MoH-3to30-seed1.pt"  # a policy this run does not even load
+    victim.write_bytes(victim.read_bytes()[:-1] + b"x")
+    with pytest.raises(CheckpointError, match="flow-MoH-3to30-seed1.pt is not the file .*changed since it was shipped"):
+        tt.main([*run, "--out", str(tmp_path / "tampered")])
+    victim.unlink()
+    with pytest.raises(CheckpointError, match=f"{MANIFEST} lists .* but the folder holds"):
+        tt.main([*run, "--out", str(tmp_path / "missing")])
+    assert not (tmp_path / "tampered").exists() and not (tmp_path / "missing").exists()
+
+
 def test_the_regime_line_reads_the_committed_learning_curve_and_says_a_short_run_is_a_demo():
     levels = regime.curve_levels()
     lo, hi = levels[2000]
@@ -120,6 +142,16 @@ def test_the_regime_line_reads_the_committed_learning_curve_and_says_a_short_run
     assert f"reach {lo:.0f}–{hi:.0f} % here" in line and "docs/results.md" in line
     assert regime.describe(24000).startswith("regime: 24,000 steps a policy, the recipe the claims are read at")
     assert regime.short(2000).startswith("a demo: 2,000 steps")
+
+
+def test_a_damaged_learning_curve_file_is_named_on_the_regime_line_not_raised(tmp_path):
+    import shutil
+    for f in regime.CURVE.glob("lc-*.json"):
+        shutil.copy(f, tmp_path / f.name)
+    (tmp_path / "lc-2000.json").write_text('{"config": ')  # truncated
+    line = regime.describe(2000, folder=tmp_path)
+    assert line.startswith("regime: 2,000 steps a policy, a demo") and "learning curve cannot be read" in line
+    assert "lc-2000.json" in line and regime.sentence(2000, folder=tmp_path) == line[len("regime: "):]
 
 
 def test_the_pipeline_hands_each_evaluation_over_as_it_comes_in(monkeypatch):

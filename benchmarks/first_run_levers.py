@@ -1,0 +1,134 @@
+"""Decision 5 (docs/benchmark.md): candidate recipes for the first run, each measured as decision 4
+measured the learning curve, and read by the rule fixed before any of them ran.
+
+Not part of the reading order: a plain script. Each candidate trains the single horizons H = 10, 20,
+30 on training seeds 0-2 and evaluates them on the validation episodes 50,000-50,199, paired with
+the learning curve's runs on the same seeds and episodes (results/learning-curve/): the default
+recipe (2,000 steps) and the claims' (24,000 steps). The rule: a candidate's best single horizon
+within 5 points of that horizon at 24,000 steps (the paired difference's point estimate) *and* the
+five default policies trained and evaluated in at most 10 minutes on 2 cores; of those that pass,
+the fastest becomes the default. The time half is measured by a run of the five default policies
+(`time NAME`), only for a candidate that passes the other half.
+
+    python benchmarks/first_run_levers.py train NAME   # -> results/perf/first-run/NAME.json
+    python benchmarks/first_run_levers.py time NAME    # the five default policies, wall seconds
+    python benchmarks/first_run_levers.py table        # -> results/perf/first_run_levers.md
+
+NAME is a key of CANDIDATES (its flags are train_toy.py's); `train` and `time` run train_toy.py from
+this checkout into runs/first-run/, so run them from a clean worktree of one commit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from evidence import comparable, paired  # noqa: E402
+from experiment.registry import SINGLES  # noqa: E402
+
+# Fixed 2026-12-23, before any of them ran: the lever the review found (more updates) at about
+# twice the default's samples, spent as more steps of the same batch or as smaller batches.
+CANDIDATES = {
+    "4000-steps": ["--train-steps", "4000"],
+    "batch32-8000-steps": ["--batch-size", "32", "--train-steps", "8000"],
+    "batch16-16000-steps": ["--batch-size", "16", "--train-steps", "16000"],
+}
+VALIDATION = ["--seeds", "0", "1", "2", "--eval-seed", "50000", "--episodes-per-task", "200"]
+OUT = ROOT / "results" / "perf" / "first-run"
+CURVE = ROOT / "results" / "learning-curve"
+WITHIN = 5.0  # points below the 24,000-step level that the rule allows
+BUDGET_S = 600.0  # the default run's budget on 2 cores
+
+
+def train(name: str) -> Path:
+    """Candidate `name`'s single horizons on the validation episodes, its results.json committed to OUT."""
+    run = ROOT / "runs" / "first-run" / name
+    subprocess.run([sys.executable, "train_toy.py", "--policies", *SINGLES, *VALIDATION, *CANDIDATES[name],
+                    "--out", str(run)], cwd=ROOT, check=True)
+    OUT.mkdir(parents=True, exist_ok=True)
+    shutil.copy(run / "results.json", OUT / f"{name}.json")
+    return OUT / f"{name}.json"
+
+
+def time_five(name: str) -> float:
+    """The five default policies under candidate `name`, trained from scratch: the run's wall seconds,
+    added to OUT/NAME.json under "five_policies_wall_s"."""
+    run = ROOT / "runs" / "first-run" / f"{name}-five"
+    shutil.rmtree(run, ignore_errors=True)
+    subprocess.run([sys.executable, "train_toy.py", *CANDIDATES[name], "--out", str(run)], cwd=ROOT, check=True)
+    wall = json.loads((run / "results.json").read_text())["wall_seconds"]
+    path = OUT / f"{name}.json"
+    res = json.loads(path.read_text())
+    res["five_policies_wall_s"] = wall
+    path.write_text(json.dumps(res, indent=1) + "\n")
+    return wall
+
+
+def _relabeled(res: dict, tag: str) -> list[dict]:
+    return [{**r, "name": f"{r['name']} @{tag}"} for r in res["runs"] if r["execution"] == "fixed"]
+
+
+def _pts(c: dict) -> str:
+    return f"{100 * c['diff']:+.1f} [{100 * c['ci95'][0]:+.1f}, {100 * c['ci95'][1]:+.1f}]"
+
+
+def table() -> str:
+    """Every committed candidate beside the default and the claims' recipe, by the rule."""
+    default, recipe = (comparable.load(CURVE / f"lc-{s}.json", "runs") for s in (2000, 24000))
+    rows = ["| candidate | H=10 | H=20 | H=30 | its best − itself at 24,000 steps | − the default (2,000 steps) | "
+            "five policies, wall on 2 cores | verdict |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name in CANDIDATES:
+        path = OUT / f"{name}.json"
+        if not path.exists():
+            rows.append(f"| {name} | not run | | | | | | |")
+            continue
+        res = comparable.load(path, "runs")
+        comparable.require_comparable([(str(CURVE / "lc-2000.json"), default), (str(path), res)],
+                                      ("benchmark", "episodes", "protocol", "code", "seeds"))
+        runs = [*_relabeled(res, "c"), *_relabeled(default, "2000"), *_relabeled(recipe, "24000")]
+        means = {h: 100 * np.mean([r["avg_success"] for r in runs if r["name"] == f"{h} @c"]) for h in SINGLES}
+        best = max(SINGLES, key=means.get)
+        (up,) = paired.compare(runs, f"{best} @c", f"{best} @24000", res["tasks"], only=["average"])
+        (gain,) = paired.compare(runs, f"{best} @c", f"{best} @2000", res["tasks"], only=["average"])
+        cells = [f"{means[h]:.1f} ± {100 * np.std([r['avg_success'] for r in runs if r['name'] == f'{h} @c']):.1f}"
+                 for h in SINGLES]
+        close = 100 * up["diff"] >= -WITHIN
+        wall = res.get("five_policies_wall_s")
+        timed = f"{wall:.0f} s" if wall is not None else "not timed" + ("" if close else " (fails the other half)")
+        verdict = ("passes" if wall is not None and wall <= BUDGET_S else "fails: too slow" if wall is not None
+                   else "time to measure") if close else f"fails: more than {WITHIN:.0f} points below"
+        rows.append(f"| {name} ({' '.join(CANDIDATES[name])}) | " + " | ".join(cells) +
+                    f" | {best}: {_pts(up)} | {_pts(gain)} | {timed} | {verdict} |")
+    return ("\n".join(rows) + "\n\nSingle horizons on training seeds 0–2, 200 validation episodes per task from "
+            "50,000; mean ± std over seeds; paired differences in points with their 95 % intervals, against the "
+            "learning curve's runs on the same seeds and episodes.")
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("what", choices=["train", "time", "table"])
+    parser.add_argument("name", nargs="?", choices=list(CANDIDATES))
+    args = parser.parse_args(argv)
+    if args.what != "table" and args.name is None:
+        parser.error(f"{args.what}: name a candidate, one of {list(CANDIDATES)}")
+    if args.what == "train":
+        print(train(args.name))
+    elif args.what == "time":
+        print(f"{args.name}: five policies in {time_five(args.name):.0f} s")
+    else:
+        md = table()
+        (ROOT / "results" / "perf" / "first_run_levers.md").write_text(md + "\n")
+        print(md)
+
+
+if __name__ == "__main__":
+    main()
