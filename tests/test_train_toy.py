@@ -134,6 +134,24 @@ def test_shipped_checkpoints_are_only_read_and_a_file_that_changed_since_its_man
     assert not (tmp_path / "tampered").exists() and not (tmp_path / "missing").exists()
 
 
+def test_the_shipped_checkpoints_are_their_manifests_files_and_hold_the_keys_of_the_24000_step_preset():
+    from evidence.page_sources import SHIPPED
+    from experiment.checkpoints import check_manifest
+    shipped = ROOT / SHIPPED
+    manifest = check_manifest(shipped)  # every file present, listed, and of its sha256
+    cfg = config.parse_config(["--preset", "24000-steps", "--evaluate-only", "--ckpt-dir", str(shipped), "--out", "x"])
+    assert manifest is not None and manifest["seeds"] == cfg.seeds == [0] and manifest["policies"] == cfg.policies
+    trainer = training.Trainer(cfg, registry.SPECS)
+    for name in cfg.policies:
+        _, _, key, path = trainer.key(name, 0)
+        policy, _ = load_checkpoint(path, key)  # the key the preset's config gives, or CheckpointError
+        assert policy.horizons == tuple(registry.SPECS[name]["horizons"]) and key["train_steps"] == 24_000
+    demo = training.Trainer(config.parse_config(["--ckpt-dir", str(shipped), "--out", "x"]), registry.SPECS)
+    _, _, key, path = demo.key("H=10", 0)
+    with pytest.raises(CheckpointError, match="differs in: train_steps"):  # the 2,000-step demo's key is not theirs
+        load_checkpoint(path, key)
+
+
 def test_the_regime_line_reads_the_committed_learning_curve_and_says_a_short_run_is_a_demo():
     levels = regime.curve_levels()
     lo, hi = levels[2000]
