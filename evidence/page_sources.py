@@ -429,6 +429,7 @@ SOURCES = {
     "decisive-maze-claims": maze_claims,
     "decisive-mazes": maze_tables,
     "default-output": default_output,
+    "host-measurement": host_measurement,
 }
 """marker -> the function that makes its section's text from the committed results."""
 
