@@ -11,7 +11,7 @@ the fastest becomes the default. The time half is measured by a run of the five 
 (`time NAME`), only for a candidate that passes the other half.
 
     python benchmarks/first_run_levers.py train NAME   # -> results/perf/first-run/NAME.json
-    python benchmarks/first_run_levers.py time NAME    # the five default policies, wall seconds
+    python benchmarks/first_run_levers.py time NAME    # the five default policies -> results/perf/first-run/NAME-five.json
     python benchmarks/first_run_levers.py table        # -> results/perf/first_run_levers.md
 
 NAME is a key of CANDIDATES (its flags are train_toy.py's); `train` and `time` run train_toy.py from
@@ -45,12 +45,21 @@ CANDIDATES = {
 VALIDATION = ["--seeds", "0", "1", "2", "--eval-seed", "50000", "--episodes-per-task", "200"]
 OUT = ROOT / "results" / "perf" / "first-run"
 CURVE = ROOT / "results" / "learning-curve"
+# A candidate whose command is a learning-curve point's (decision 4: the same flags, seeds and
+# episodes) is read from that point, not trained again.
+ON_THE_CURVE = {"4000-steps": CURVE / "lc-4000.json"}
 WITHIN = 5.0  # points below the 24,000-step level that the rule allows
 BUDGET_S = 600.0  # the default run's budget on 2 cores
 
 
+def results_file(name: str) -> Path:
+    return ON_THE_CURVE.get(name, OUT / f"{name}.json")
+
+
 def train(name: str) -> Path:
     """Candidate `name`'s single horizons on the validation episodes, its results.json committed to OUT."""
+    if name in ON_THE_CURVE:
+        raise ValueError(f"name: {name!r} is the learning curve's point {ON_THE_CURVE[name].name}, not trained again")
     run = ROOT / "runs" / "first-run" / name
     subprocess.run([sys.executable, "train_toy.py", "--policies", *SINGLES, *VALIDATION, *CANDIDATES[name],
                     "--out", str(run)], cwd=ROOT, check=True)
@@ -61,15 +70,13 @@ def train(name: str) -> Path:
 
 def time_five(name: str) -> float:
     """The five default policies under candidate `name`, trained from scratch: the run's wall seconds,
-    added to OUT/NAME.json under "five_policies_wall_s"."""
+    written to OUT/NAME-five.json."""
     run = ROOT / "runs" / "first-run" / f"{name}-five"
     shutil.rmtree(run, ignore_errors=True)
     subprocess.run([sys.executable, "train_toy.py", *CANDIDATES[name], "--out", str(run)], cwd=ROOT, check=True)
     wall = json.loads((run / "results.json").read_text())["wall_seconds"]
-    path = OUT / f"{name}.json"
-    res = json.loads(path.read_text())
-    res["five_policies_wall_s"] = wall
-    path.write_text(json.dumps(res, indent=1) + "\n")
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / f"{name}-five.json").write_text(json.dumps({"candidate": name, "wall_seconds": wall}) + "\n")
     return wall
 
 
@@ -87,7 +94,7 @@ def table() -> str:
     rows = ["| candidate | H=10 | H=20 | H=30 | its best − itself at 24,000 steps | − the default (2,000 steps) | "
             "five policies, wall on 2 cores | verdict |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name in CANDIDATES:
-        path = OUT / f"{name}.json"
+        path = results_file(name)
         if not path.exists():
             rows.append(f"| {name} | not run | | | | | | |")
             continue
@@ -102,7 +109,8 @@ def table() -> str:
         cells = [f"{means[h]:.1f} ± {100 * np.std([r['avg_success'] for r in runs if r['name'] == f'{h} @c']):.1f}"
                  for h in SINGLES]
         close = 100 * up["diff"] >= -WITHIN
-        wall = res.get("five_policies_wall_s")
+        five = OUT / f"{name}-five.json"
+        wall = json.loads(five.read_text())["wall_seconds"] if five.exists() else None
         timed = f"{wall:.0f} s" if wall is not None else "not timed" + ("" if close else " (fails the other half)")
         verdict = ("passes" if wall is not None and wall <= BUDGET_S else "fails: too slow" if wall is not None
                    else "time to measure") if close else f"fails: more than {WITHIN:.0f} points below"
@@ -110,7 +118,10 @@ def table() -> str:
                     f" | {best}: {_pts(up)} | {_pts(gain)} | {timed} | {verdict} |")
     return ("\n".join(rows) + "\n\nSingle horizons on training seeds 0–2, 200 validation episodes per task from "
             "50,000; mean ± std over seeds; paired differences in points with their 95 % intervals, against the "
-            "learning curve's runs on the same seeds and episodes.")
+            "learning curve's runs on the same seeds and episodes. Those ran on another host than the candidates trained "
+            "from 2026-12-23 on; at 2,000 steps hosts move such a cell by up to about a point (H=10 seed 0: 67.3, "
+            "67.1 and 66.5 % on three hosts, results/learning-curve/ and its certified/), less than the 5 points "
+            "the rule reads.")
 
 
 def main(argv: list[str] | None = None) -> None:
