@@ -414,6 +414,7 @@ SOURCES = {
     "levers": committed("perf/latency_levers.md"),
     "training-levers": committed("perf/training_levers.md"),
     "block-mask": committed("perf/block_mask.md"),
+    "first-run-levers": committed("perf/first_run_levers.md"),
     "timings": committed("perf/timings.md"),
     "decisive-claims": decisive("claims"),
     "decisive-verdicts": decisive_verdicts,
