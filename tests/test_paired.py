@@ -213,3 +213,18 @@ def test_runs_are_read_by_name_from_the_top_level_or_a_named_study_whatever_thei
                                           (top, "H=20", None, "quote each name"), (twice, "H=10", None, "more than one")):
         with pytest.raises(ValueError, match=message):
             paired.named_runs(results, name, which)
+
+
+@given(st.integers(1, 5000), st.data())
+def test_the_wilson_interval_holds_the_observed_proportion_even_at_zero_and_one(n, data):
+    k = data.draw(st.sampled_from([0, n, data.draw(st.integers(0, n))]))
+    lo, hi = paired.wilson(k, n)
+    assert 0.0 <= lo <= k / n <= hi <= 1.0  # 100 of 100 once gave hi = 1 - 1e-16, and a figure's error bar < 0
+
+
+def test_a_one_seed_horizon_figure_at_full_success_draws(tmp_path):
+    from evidence import figures
+    runs = [{"name": f"H={h}", "horizons": [h], "execution": "fixed", "n_exec": 5, "seed": 0, "episodes_per_task": 100,
+             "success": {"fork": 1.0}, "avg_success": 1.0} for h in (10, 20, 30)]
+    figures.horizon_figure(runs, ["fork"], tmp_path / "fig.png")
+    assert (tmp_path / "fig.png").stat().st_size > 0
