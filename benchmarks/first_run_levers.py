@@ -12,9 +12,10 @@ the fastest becomes the default. The time half is measured by a run of the five 
 
     python benchmarks/first_run_levers.py train NAME   # -> results/perf/first-run/NAME.json
     python benchmarks/first_run_levers.py time NAME    # the five default policies -> results/perf/first-run/NAME-five.json
+    python benchmarks/first_run_levers.py screen NAME  # one cell, H=10 seed 0 -> results/perf/first-run/screen/NAME.json
     python benchmarks/first_run_levers.py table        # -> results/perf/first_run_levers.md
 
-NAME is a key of CANDIDATES (its flags are train_toy.py's); `train` and `time` run train_toy.py from
+NAME is a key of CANDIDATES (or, for `screen`, of SCREEN) (its flags are train_toy.py's); `train` and `time` run train_toy.py from
 this checkout into runs/first-run/, so run them from a clean worktree of one commit.
 """
 
@@ -42,6 +43,28 @@ CANDIDATES = {
     "batch32-8000-steps": ["--batch-size", "32", "--train-steps", "8000"],
     "batch16-16000-steps": ["--batch-size", "16", "--train-steps", "16000"],
 }
+# Fixed 2026-12-24, before any of them ran (docs/benchmark.md, decision 5, "The other levers"):
+# each screened on one cell, H=10 on training seed 0, and taken on to the full protocol only within
+# SCREEN_WITHIN points of that cell at 24,000 steps. Steps set to about the 4,000-step candidate's
+# training time; "4000-steps" is retrained here as the timing reference.
+SCREEN = {
+    "4000-steps": ["--train-steps", "4000"],
+    "lr-6e-3": ["--train-steps", "4000", "--lr", "0.006"],
+    "lr-1.5e-3": ["--train-steps", "4000", "--lr", "0.0015"],
+    "warmup-400": ["--train-steps", "4000", "--warmup-steps", "400"],
+    "min-lr-3e-4": ["--train-steps", "4000", "--min-lr", "0.0003"],
+    "batch32-lr-2.1e-3": ["--batch-size", "32", "--lr", "0.0021", "--train-steps", "8000"],
+    "batch16-lr-1.5e-3": ["--batch-size", "16", "--lr", "0.0015", "--train-steps", "16000"],
+    "depth1-6000": ["--depth", "1", "--train-steps", "6000"],
+    "depth1-batch32-12000": ["--depth", "1", "--batch-size", "32", "--train-steps", "12000"],
+    "width64-2500": ["--width", "64", "--train-steps", "2500"],
+    "width16-6000": ["--width", "16", "--train-steps", "6000"],
+    "demos-100": ["--demos-per-task", "100", "--train-steps", "4000"],
+    "demos-400": ["--demos-per-task", "400", "--train-steps", "4000"],
+    "ema-0.999": ["--ema", "0.999", "--train-steps", "4000"],
+    "tau-uniform": ["--tau-dist", "uniform", "--train-steps", "4000"],
+}
+SCREEN_WITHIN = 8.0  # points below H=10 seed 0 at 24,000 steps that let a candidate go on
 VALIDATION = ["--seeds", "0", "1", "2", "--eval-seed", "50000", "--episodes-per-task", "200"]
 OUT = ROOT / "results" / "perf" / "first-run"
 CURVE = ROOT / "results" / "learning-curve"
@@ -66,6 +89,17 @@ def train(name: str) -> Path:
     OUT.mkdir(parents=True, exist_ok=True)
     shutil.copy(run / "results.json", OUT / f"{name}.json")
     return OUT / f"{name}.json"
+
+
+def screen(name: str) -> Path:
+    """Candidate `name`'s screening cell (H=10, training seed 0, the validation episodes), committed
+    to OUT/screen/NAME.json."""
+    run = ROOT / "runs" / "first-run" / "screen" / name
+    subprocess.run([sys.executable, "train_toy.py", "--policies", "H=10", "--seeds", "0", *VALIDATION[2:],
+                    *SCREEN[name], "--out", str(run)], cwd=ROOT, check=True)
+    (OUT / "screen").mkdir(parents=True, exist_ok=True)
+    shutil.copy(run / "results.json", OUT / "screen" / f"{name}.json")
+    return OUT / "screen" / f"{name}.json"
 
 
 def time_five(name: str) -> float:
@@ -124,19 +158,60 @@ def table() -> str:
             "the rule reads.")
 
 
+def _seed0(res: dict, tag: str) -> list[dict]:
+    return [r for r in _relabeled(res, tag) if r["name"].startswith("H=10 ") and r["seed"] == 0]
+
+
+def screen_table() -> str:
+    """Every committed screening cell against H=10 seed 0 at 24,000 steps, with its training time
+    beside the reference cell's (4,000 steps, retrained in the screen)."""
+    recipe = comparable.load(CURVE / "lc-24000.json", "runs")
+    cells = {n: comparable.load(OUT / "screen" / f"{n}.json", "runs") for n in SCREEN
+             if (OUT / "screen" / f"{n}.json").exists()}
+    ref = cells.get("4000-steps")
+    ref_s = ref["phase_seconds"]["train H=10 seed 0"] if ref else None
+    rows = ["| candidate | flags | H=10, seed 0 | − itself at 24,000 steps | training (s) | / the 4,000-step cell's "
+            "| verdict |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for name in SCREEN:
+        if name not in cells:
+            rows.append(f"| {name} | {' '.join(SCREEN[name])} | not run | | | | |")
+            continue
+        res = cells[name]
+        comparable.require_comparable([(str(CURVE / "lc-24000.json"), recipe), (name, res)],
+                                      ("benchmark", "episodes", "protocol", "code"))
+        runs = [*_seed0(res, "c"), *_seed0(recipe, "24000")]
+        (up,) = paired.compare(runs, "H=10 @c", "H=10 @24000", res["tasks"], only=["average"])
+        train_s = res["phase_seconds"]["train H=10 seed 0"]
+        ratio = f"{train_s / ref_s:.2f}" if ref_s else "—"
+        verdict = ("on to the full protocol" if 100 * up["diff"] >= -SCREEN_WITHIN
+                   else f"stops: more than {SCREEN_WITHIN:.0f} points below")
+        rows.append(f"| {name} | {' '.join(SCREEN[name])} | {100 * runs[0]['avg_success']:.1f} | {_pts(up)} | "
+                    f"{train_s:.0f} | {ratio} | {verdict} |")
+    return ("\n".join(rows) + "\n\nOne cell a candidate: H=10 on training seed 0, 200 validation episodes per task "
+            "from 50,000, paired against its learning-curve cell at 24,000 steps (another host; the 95 % interval is "
+            "over episodes only). Training seconds of one core, beside the sitting's other work (one more process "
+            "on the two cores), so read them as ratios to the 4,000-step cell of the same screen.")
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("what", choices=["train", "time", "table"])
-    parser.add_argument("name", nargs="?", choices=list(CANDIDATES))
+    parser.add_argument("what", choices=["train", "time", "screen", "table"])
+    parser.add_argument("name", nargs="?", choices=list({**CANDIDATES, **SCREEN}))
     args = parser.parse_args(argv)
     if args.what != "table" and args.name is None:
         parser.error(f"{args.what}: name a candidate, one of {list(CANDIDATES)}")
+    if args.what in ("train", "time") and args.name not in CANDIDATES:
+        parser.error(f"{args.what}: {args.name!r} is a screening candidate; name one of {list(CANDIDATES)}")
+    if args.what == "screen" and args.name not in SCREEN:
+        parser.error(f"screen: name one of {list(SCREEN)}, got {args.name!r}")
     if args.what == "train":
         print(train(args.name))
+    elif args.what == "screen":
+        print(screen(args.name))
     elif args.what == "time":
         print(f"{args.name}: five policies in {time_five(args.name):.0f} s")
     else:
-        md = table()
+        md = table() + "\n\n" + screen_table()
         (ROOT / "results" / "perf" / "first_run_levers.md").write_text(md + "\n")
         print(md)
 
