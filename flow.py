@@ -45,15 +45,22 @@ def target_velocity(noise: Tensor, actions: Tensor) -> Tensor:
     return actions - noise  # Eq. (3)
 
 
-def sample_tau(batch: int, generator: torch.Generator | None = None) -> Tensor:
+TAU_DISTS = ("beta", "uniform")
+
+
+def sample_tau(batch: int, generator: torch.Generator | None = None, dist: str = "beta") -> Tensor:
     """Training times tau (B,): openpi's t ~ Beta(1.5, 1) * 0.999 + 0.001, then tau = 1 - t.
 
     In the paper's convention this puts more mass near the noise end (tau near 0), where the
     velocity is hardest to predict, and never samples tau = 1 exactly. Inverse-CDF sampling
     (the CDF of Beta(1.5, 1) is t^1.5) keeps it on torch's generator, so seeds reproduce.
+    `dist="uniform"` draws t ~ U(0, 1) instead (same range and draws; a lever of the training
+    recipe, docs/benchmark.md, decision 5).
     """
+    if dist not in TAU_DISTS:
+        raise ValueError(f"dist: expected one of {TAU_DISTS}, got {dist!r}")
     u = torch.rand(batch, generator=generator)
-    t = u ** (1 / 1.5) * 0.999 + 0.001
+    t = (u ** (1 / 1.5) if dist == "beta" else u) * 0.999 + 0.001
     return 1 - t
 
 

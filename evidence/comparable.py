@@ -32,7 +32,7 @@ GROUPS = {
                  "config.heads", "config.context_tokens", "config.flow_steps", "config.train_steps",
                  "config.batch_size", "config.lr", "config.min_lr", "config.warmup_steps", "config.weight_decay",
                  "config.grad_clip", "config.balance_stats", "config.threads", "config.representation",
-                 "config.per_index_norm", "provenance.world_size"),
+                 "config.per_index_norm", "config.ema", "config.tau_dist", "provenance.world_size"),
     "code": ("provenance.fingerprint",),
     "seeds": ("config.seeds",),
 }
@@ -125,7 +125,7 @@ def validate(result: dict, label: str = "results") -> None:
 
 
 # Fields added to results after some were committed, at the value those were run with.
-ADDED_LATER = {"config.flow_steps": 10}
+ADDED_LATER = {"config.flow_steps": 10, "config.ema": 0.0, "config.tau_dist": "beta"}
 
 
 def field(result: dict, path: str, label: str = "results"):

@@ -88,7 +88,8 @@ class Partial:
     _last: float = field(default_factory=time.perf_counter, repr=False)
 
     def load(self) -> dict | None:
-        """The saved state (step, model, optimizer, generator, rng, elapsed_s), None if there is none."""
+        """The saved state (step, model, optimizer, generator, rng, elapsed_s, and ema under --ema), None
+        if there is none."""
         if not self.path.exists():
             return None
         try:
@@ -106,10 +107,12 @@ class Partial:
     def due(self) -> bool:
         return time.perf_counter() - self._last >= self.every_s
 
-    def save(self, step: int, model, opt, gen: torch.Generator, elapsed_s: float) -> None:
+    def save(self, step: int, model, opt, gen: torch.Generator, elapsed_s: float, ema: dict | None = None) -> None:
         state = {"key": json.dumps(self.key, sort_keys=True), "step": step, "model": model.state_dict(),
                  "optimizer": opt.state_dict(), "generator": gen.get_state(), "rng": torch.get_rng_state(),
                  "elapsed_s": elapsed_s}
+        if ema is not None:  # the weights' moving average (--ema), which the run goes on averaging
+            state["ema"] = ema
         atomic_write(self.path, lambda tmp: torch.save(state, tmp))
         self._last = time.perf_counter()
 

@@ -16,6 +16,7 @@ from pathlib import Path
 import experts
 from experiment.cli import check_at_least, flag, parser_for
 from experiment.data import REPRESENTATIONS, demo_seed
+from flow import TAU_DISTS
 from experiment.registry import DENSE, PAPER_STUDIES, POLICIES, SCALE_POINTS, SPECS, STUDY_NAMES, needs
 from policy import PolicyConfig
 
@@ -63,6 +64,11 @@ class Config:
     """Linear warm-up steps."""
     weight_decay: float = 1e-4
     """AdamW weight decay."""
+    ema: float = 0.0
+    """Decay of an exponential moving average of the weights, which is then evaluated and saved in
+    place of the last weights (0: none, the recipe's; a lever of docs/benchmark.md, decision 5)."""
+    tau_dist: str = "beta"
+    """The flow's training times: "beta" (openpi's Beta(1.5, 1), the recipe's) or "uniform"."""
     grad_clip: float = 1.0
     """Gradient-norm clip, as the authors."""
     balance_stats: str = "global"
@@ -109,6 +115,10 @@ class Config:
         check_at_least(self, {"lr": 0, "min_lr": 0, "grad_clip": 0}, strictly=True)
         if self.min_lr > self.lr:
             raise ValueError(f"--min-lr: expected at most --lr={self.lr}, got {self.min_lr}")
+        if not 0 <= self.ema < 1:
+            raise ValueError(f"--ema: expected a decay in [0, 1) (0: no average), got {self.ema}")
+        if self.tau_dist not in TAU_DISTS:
+            raise ValueError(f"--tau-dist: expected one of {TAU_DISTS}, got {self.tau_dist!r}")
         if self.balance_stats not in ("global", "local"):
             raise ValueError(f"--balance-stats: expected 'global' or 'local', got {self.balance_stats!r}")
         if not self.seeds or any(not 0 <= s < 2**31 for s in self.seeds) or len(set(self.seeds)) != len(self.seeds):

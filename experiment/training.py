@@ -85,8 +85,11 @@ def train_policy(pcfg: PolicyConfig, obs: Tensor, chunks: Tensor, cfg, seed: int
     H, rows = pcfg.horizons[-1], world.shard(cfg.batch_size)
     t0, every, start, spent = time.perf_counter(), max(1, cfg.train_steps // 5), 0, 0.0
     state = partial.load() if partial is not None else None
+    ema = {k: v.detach().clone() for k, v in policy.state_dict().items()} if cfg.ema else None
     if state is not None:  # go on where a killed run was: weights, moments and both random streams
         policy.load_state_dict(state["model"])
+        if ema is not None:
+            ema = state["ema"]
         opt.load_state_dict(state["optimizer"])
         gen.set_state(state["generator"])
         torch.set_rng_state(state["rng"])
@@ -100,7 +103,7 @@ def train_policy(pcfg: PolicyConfig, obs: Tensor, chunks: Tensor, cfg, seed: int
         flow = {}
         if pcfg.objective == "flow":  # drawn here, in the order policy.loss would draw them
             flow["noise"] = torch.randn((cfg.batch_size, H, pcfg.act_dim), generator=gen)[rows]
-            flow["tau"] = sample_tau(cfg.batch_size, gen)[rows]
+            flow["tau"] = sample_tau(cfg.batch_size, gen, cfg.tau_dist)[rows]
         try:
             loss, terms = model(obs[idx[rows]], chunks[idx[rows], :H], **flow)
         except NonFiniteError:  # the inputs are finite, normalized data: a non-finite inside is divergence
@@ -112,13 +115,22 @@ def train_policy(pcfg: PolicyConfig, obs: Tensor, chunks: Tensor, cfg, seed: int
         loss.backward()
         torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.grad_clip)
         opt.step()
+        if ema is not None:  # ema <- d * ema + (1 - d) * weights, after every step
+            with torch.no_grad():
+                for k, v in policy.state_dict().items():
+                    if v.is_floating_point():
+                        ema[k].lerp_(v, 1 - cfg.ema)
+                    else:
+                        ema[k].copy_(v)
         if (step + 1) % every == 0 or step + 1 == cfg.train_steps:
             el = time.perf_counter() - t0
             log("train", run=name, seed=seed, step=f"{step + 1}/{cfg.train_steps}",
                 **{k: v.item() for k, v in terms.items()}, train_s=spent + el,
                 eta_s=el / (step + 1 - start) * (cfg.train_steps - step - 1))
         if partial is not None and step + 1 < cfg.train_steps and partial.due():
-            partial.save(step + 1, policy, opt, gen, spent + time.perf_counter() - t0)
+            partial.save(step + 1, policy, opt, gen, spent + time.perf_counter() - t0, ema)
+    if ema is not None:
+        policy.load_state_dict(ema)
     return policy.eval()
 
 
@@ -136,6 +148,9 @@ def train_key(pcfg: PolicyConfig, cfg, seed: int, world_size: int = 1) -> dict:
     key = {"policy": pcfg.to_dict(), "seed": seed, "demo_seed": demo_seed(seed), "world_size": world_size,
            **{f: getattr(cfg, f) for f in fields}}
     key["balance_stats"] = cfg.balance_stats if world_size > 1 else "global"  # one process: the same either way
+    for f, recipe in (("ema", 0.0), ("tau_dist", "beta")):  # named only when set, so older keys stay valid
+        if getattr(cfg, f) != recipe:
+            key[f] = getattr(cfg, f)
     return key
 
 

@@ -99,7 +99,7 @@ def test_the_average_of_an_all_zero_row_has_a_real_interval():
 def test_a_diverging_run_ends_with_its_own_non_finite_loss_line():
     class Cfg:
         lr, min_lr, warmup_steps, train_steps, batch_size = 1e4, 1e-5, 1, 40, 8
-        weight_decay, grad_clip, balance_stats = 0.0, 1e9, "global"
+        weight_decay, grad_clip, balance_stats, ema, tau_dist = 0.0, 1e9, "global", 0.0, "beta"
 
     demos = experts.collect_demos("reach", 2)
     obs, chunks = build_dataset(demos, 4)

@@ -101,6 +101,16 @@ def test_known_answer_training_times_are_one_minus_the_shifted_beta_draw():
     torch.testing.assert_close(tau.double(), 1 - (u ** (2 / 3) * 0.999 + 0.001), atol=1e-6, rtol=0)
 
 
+def test_uniform_training_times_are_one_minus_the_shifted_uniform_draw_on_the_same_stream():
+    u = torch.rand(6, generator=torch.Generator().manual_seed(3)).double()
+    tau = sample_tau(6, torch.Generator().manual_seed(3), "uniform")
+    torch.testing.assert_close(tau.double(), 1 - (u * 0.999 + 0.001), atol=1e-6, rtol=0)
+    big = sample_tau(40001, torch.Generator().manual_seed(1), "uniform")
+    assert big.min() >= 0.0 and big.max() <= 0.999 and big.median().item() == pytest.approx(0.4995, abs=0.005)
+    with pytest.raises(ValueError, match="^dist: expected one of"):
+        sample_tau(2, dist="normal")
+
+
 def test_the_euler_sampler_takes_the_papers_ten_steps_by_default():
     taus = []
     euler_sample(lambda a, tau: taus.append(tau.flatten()[0].item()) or torch.zeros_like(a), torch.zeros(1, 2, 1))

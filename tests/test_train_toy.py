@@ -199,6 +199,30 @@ def test_training_the_same_config_twice_gives_identical_weights():
     assert not all(torch.equal(a[k], c[k]) for k in a)
 
 
+def test_the_weights_average_is_a_fold_of_every_steps_weights_from_the_start():
+    """--ema d returns e_n, e_0 = the initial weights, e_k = d e_(k-1) + (1 - d) w_k; at a constant
+    learning rate a run of k steps is the first k steps of a longer one, so w_k comes from runs of k."""
+    cfg, pcfg, obs, chunks, _ = tiny_setup()
+    cfg.warmup_steps, cfg.min_lr = 0, cfg.lr  # constant: each shorter run is a prefix of the longer
+    torch.manual_seed(0)
+    e = {k: v.double() for k, v in training.MoHPolicy(pcfg).state_dict().items()}
+    for k in range(1, 5):
+        cfg.train_steps = k
+        w = training.train_policy(pcfg, obs, chunks, cfg, seed=0, name="w").state_dict()
+        e = {n: 0.9 * e[n] + 0.1 * w[n].double() for n in e}
+    cfg.ema = 0.9
+    averaged = training.train_policy(pcfg, obs, chunks, cfg, seed=0, name="ema").state_dict()
+    assert all(torch.allclose(averaged[n].double(), e[n], atol=1e-6) for n in e)
+    assert not all(torch.allclose(averaged[n], w[n]) for n in e)  # not the last weights
+
+
+def test_the_recipes_levers_enter_a_checkpoints_key_only_when_set():
+    cfg, pcfg, *_ = tiny_setup()
+    assert not {"ema", "tau_dist"} & set(training.train_key(pcfg, cfg, 0))  # older keys stay valid
+    cfg.ema, cfg.tau_dist = 0.99, "uniform"
+    assert {"ema": 0.99, "tau_dist": "uniform"}.items() <= training.train_key(pcfg, cfg, 0).items()
+
+
 class KilledAfter(Partial):
     """A partial state saved after every step, and the process 'killed' right after step `at`'s."""
 
@@ -213,12 +237,12 @@ class KilledAfter(Partial):
 
 
 @settings(max_examples=6)
-@given(at=st.integers(1, 9))
-def test_a_run_killed_mid_training_goes_on_to_the_weights_of_an_uninterrupted_one(at):
+@given(at=st.integers(1, 9), ema=st.sampled_from([0.0, 0.8]))
+def test_a_run_killed_mid_training_goes_on_to_the_weights_of_an_uninterrupted_one(at, ema):
     import tempfile
 
     cfg, pcfg, obs, chunks, _ = tiny_setup()
-    cfg.train_steps = 10  # kills in the warm-up (QUICK's 2 steps) and in the cosine decay
+    cfg.train_steps, cfg.ema = 10, ema  # kills in the warm-up (QUICK's 2 steps) and in the cosine decay
     key = training.train_key(pcfg, cfg, 0)
     whole = training.train_policy(pcfg, obs, chunks, cfg, seed=0, name="whole").state_dict()
     with tempfile.TemporaryDirectory() as tmp:
@@ -448,6 +472,9 @@ def test_an_unknown_study_is_a_one_line_error_from_the_command_line_itself():
     (["--lr", "nan"], "--lr: expected a finite number > 0"),
     (["--dynamic-r", "1.1", "inf"], "--dynamic-r: expected finite numbers > 0"),
     (["--representation", "velocities"], "--representation: expected one of"),
+    (["--ema", "1"], "--ema: expected a decay in [0, 1)"),
+    (["--ema", "nan"], "--ema: expected a decay in [0, 1)"),
+    (["--tau-dist", "normal"], "--tau-dist: expected one of ('beta', 'uniform')"),
     (["--policies", "H=10", "H=7"], "--policies: expected distinct names"),
     (["--eval-seed", "0"], "--eval-seed: episodes 0..99 overlap the demonstrations of training seed 0"),
     (["--seeds", "0", "2", "--eval-seed", "2000100"], "overlap the demonstrations of training seed 2"),
