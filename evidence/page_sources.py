@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from evidence import claims, comparable, figures, learning_curve, merge, paired, scale_winners, study_tables, tables
+from evidence import claims, comparable, family, figures, learning_curve, merge, paired, scale_winners, study_tables, tables
 from experiment import registry
 from experiment.registry import needs
 from experiment.rollout import GATE_STEPS
@@ -49,7 +49,7 @@ def _merged_batches(folder: str, kind: str) -> dict | None:
     files = _batch_files(folder)
     if not files:
         return None
-    results = [(str(f.relative_to(ROOT)), comparable.load(f, kind)) for f in files]
+    results = [(str(f.relative_to(ROOT) if f.is_relative_to(ROOT) else f), comparable.load(f, kind)) for f in files]
     return results[0][1] if len(results) == 1 else merge.merge_seeds(results)
 
 
@@ -147,6 +147,58 @@ def _regime_reading(steps: int) -> str:
     verdict = f"level with it {within}" if level else f"not level with it {within}: not a plateau"
     return (f"on the learning curve (validation episodes) {read['best']} there is {claims._pts(c)} points against "
             f"{read['top']:,} steps, {verdict}")
+
+
+C2_FOLDER = "results/c2-96000"
+C2_STEPS, C2_EVAL_SEED = 96_000, 400_000  # docs/benchmark.md, decision 4, "C2 at 96,000 steps"
+
+
+def c2_ledger(folder: str = C2_FOLDER, planned=None, steps: int = C2_STEPS, eval_seed: int = C2_EVAL_SEED) -> str:
+    """C2 at the learning curve's S, the ledger across sittings: the seeds landed in `folder`
+    (sS.json), merged; MoH{10,20,30} against the best single horizon on them, with the 95 % and
+    the 98.3 % interval (Holm's strictest step, C3 and C4 not run there); "interim" until the plan's
+    seeds (results/plan.json) are all in, then the verdict off the 98.3 % interval; the 24,000-step
+    row of the decisive runs beside it. Seeds out of the plan's order are an error, not skipped."""
+    planned = list(comparable.PLAN["c2_96000_seeds"] if planned is None else planned)
+    merged = _merged_batches(folder, "runs")
+    seeds = [] if merged is None else list(merged["config"]["seeds"])
+    if seeds != planned[:len(seeds)]:
+        raise ValueError(f"{folder}: holds training seeds {seeds}, expected the plan's first ones in order, "
+                         f"{planned[:len(seeds)]}")
+    status = f"{len(seeds)} of the {len(planned)} planned training seeds ({claims.seed_list(planned)}) are in"
+    names = (registry.H10, registry.H20, registry.H30, registry.MOH3)
+    confidence = 1 - family.ALPHA / len(family.FAMILY)
+    pct = lambda lo_hi: f"[{100 * lo_hi[0]:+.1f}, {100 * lo_hi[1]:+.1f}]"  # noqa: E731
+    if merged is None:
+        row = f"| {steps:,} steps | none yet | " + " | ".join("—" for _ in names) + " | — | — | **not yet read** |"
+    else:
+        cfg = merged["config"]
+        if (cfg["train_steps"], cfg["eval_seed"]) != (steps, eval_seed):
+            raise ValueError(f"{folder}: ran {cfg['train_steps']} steps on episodes from {cfg['eval_seed']}, "
+                             f"expected {steps} and {eval_seed}")
+        runs, tasks = merged["runs"], merged["tasks"]
+        best = claims._best_single(runs, cfg["n_exec"])
+        (c,) = paired.compare(runs, registry.MOH3, best, tasks, only=["average"])
+        _, strict = paired.paired_difference(paired.outcomes(runs, registry.MOH3, tasks)[1],
+                                             paired.outcomes(runs, best, tasks)[1], confidence)
+        verdict = paired.verdict(strict) if len(seeds) == len(planned) else "interim"
+        means = [100 * np.mean([r["avg_success"] for r in runs if r["name"] == n]) for n in names]
+        row = (f"| {steps:,} steps | {claims.seed_list(seeds)} | " + " | ".join(f"{v:.1f}" for v in means) +
+               f" | {best}: {claims._pts(c)} | {pct(strict)} | **{verdict}** |")
+    decisive = _decisive_merged()
+    (earlier,) = [r for r in claims.default_claims(decisive) if r["id"] == "C2"]
+    runs, tasks = decisive["runs"], decisive["tasks"]
+    _, strict = paired.paired_difference(paired.outcomes(runs, registry.MOH3, tasks)[1],
+                                         paired.outcomes(runs, earlier["b"], tasks)[1], confidence)
+    means = [100 * np.mean([r["avg_success"] for r in runs if r["name"] == n]) for n in names]
+    lines = [f"| regime | training seeds | {' | '.join(names)} | MoH{{10,20,30}} − the best single | "
+             f"{100 * confidence:.1f} % interval | verdict |", "| --- | --- | " + "--- | " * len(names) + "--- | --- | --- |",
+             row, f"| 24,000 steps (the Claims table) | {claims.seed_list(decisive['config']['seeds'])} | "
+             + " | ".join(f"{v:.1f}" for v in means) + f" | {earlier['b']}: {claims._pts(earlier)} | {pct(strict)} | "
+             f"**{earlier['verdict']}**; family-wise {claims.family_cell(earlier['family'])} |"]
+    return ("\n".join(lines) + f"\n\n{status}; average success (%) over the tasks, 200 episodes per task from "
+            f"{eval_seed:,} at {steps:,} steps (from 300,000 at 24,000); paired differences in points"
+            + ("." if merged is not None else f"; the first trains across sittings ({folder}/state/)."))
 
 
 def family_plan_page() -> str:
@@ -421,6 +473,7 @@ SOURCES = {
     "bottom-line": bottom_line,
     "family": family_page,
     "family-plan": family_plan_page,
+    "c2-96000": c2_ledger,
     "ceilings": ceilings,
     "decisive": decisive("tables"),
     "decisive-gate": decisive_gate,

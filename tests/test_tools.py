@@ -969,3 +969,31 @@ def test_a_mismatch_of_two_long_values_is_shown_where_they_differ_not_cut_before
                                        ("b.json", {"suite": {"maze_map": other}})], ("benchmark",))
     message = str(e.value)
     assert message.startswith("suite: a.json has ...") and '"g"' in message and len(message) < 300
+
+
+def test_the_c2_ledger_reads_interim_until_the_planned_seeds_are_in_then_off_the_strictest_interval(runs, tmp_path):
+    """C2 at 96,000 steps (decision 4's ledger): no verdict before every planned seed is in, then
+    the verdict of the 98.3 % interval (Holm's first step for a family of three), not the 95 %."""
+    both = json.loads(runs["both"].read_text())
+    assert "**not yet read** |" in page_sources.c2_ledger(str(tmp_path), planned=[0, 1])
+    rng = np.random.default_rng(0)  # 40 episodes a task that vary, so that the two intervals differ
+    for r in both["runs"]:
+        outcomes = {t: rng.binomial(1, 0.7 if r["name"] == "MoH{10,20,30}" else 0.5, 40).tolist() for t in both["tasks"]}
+        r.update(outcomes=outcomes, success={t: float(np.mean(o)) for t, o in outcomes.items()}, episodes_per_task=40,
+                 out_of_steps={t: 0 for t in both["tasks"]})
+        r["avg_success"] = float(np.mean(list(r["success"].values())))
+    both["config"]["episodes_per_task"] = 40
+    (tmp_path / "s0-1.json").write_text(json.dumps({**both, "config": {**both["config"], "train_steps": 96000}}))
+    with pytest.raises(ValueError, match="ran 96000 steps on episodes from 100000, expected 96000 and 400000"):
+        page_sources.c2_ledger(str(tmp_path), planned=[0, 1])
+    interim = page_sources.c2_ledger(str(tmp_path), planned=[0, 1, 2], eval_seed=100000)
+    assert "**interim**" in interim and "2 of the 3 planned training seeds (0–2) are in" in interim
+    final = page_sources.c2_ledger(str(tmp_path), planned=[0, 1], eval_seed=100000)
+    best = page_sources.claims._best_single(both["runs"], both["config"]["n_exec"])
+    a, b = (page_sources.paired.outcomes(both["runs"], n, both["tasks"])[1] for n in ("MoH{10,20,30}", best))
+    _, strict = page_sources.paired.paired_difference(a, b, 1 - 0.05 / 3)
+    _, wide = page_sources.paired.paired_difference(a, b, 0.95)
+    assert strict[0] <= wide[0] and strict[1] >= wide[1] and strict != wide  # it holds the 95 % one
+    assert f"[{100 * strict[0]:+.1f}, {100 * strict[1]:+.1f}] | **{page_sources.paired.verdict(strict)}** |" in final
+    with pytest.raises(ValueError, match="holds training seeds \\[0, 1\\], expected the plan's first ones in order"):
+        page_sources.c2_ledger(str(tmp_path), planned=[1, 0], eval_seed=100000)
