@@ -133,7 +133,14 @@ def bottom_line() -> str:
             f"- **Where it showed no gain:** on PointMaze {maze['a']} − {maze['b']} is {p(maze)} ({maze['verdict']}); "
             f"at width 128 {registry.MOH3} − {best} is {p(wide)} (C9's part, {paired.verdict(wide['ci95'], +1, 'non-inferior')}).\n"
             f"- **The regime:** {steps:,} steps a policy, where the single horizons average "
-            f"{min(singles):.1f}–{max(singles):.1f} %: {_regime_reading(steps)}.\n")
+            f"{min(singles):.1f}–{max(singles):.1f} %: {_regime_reading(steps)}; {_c2_status()}.\n")
+
+
+def _c2_status() -> str:
+    """Where C2 at 96,000 steps stands, in the README's words: the seeds landed so far."""
+    landed = len(_batch_files(C2_FOLDER))
+    return (f"C2 there trains a seed a sitting, {landed} of {len(comparable.PLAN['c2_96000_seeds'])} in "
+            "([the ledger](docs/results.md#the-decisive-runs))")
 
 
 def _regime_reading(steps: int) -> str:
