@@ -9,24 +9,27 @@
 #   benchmarks/c2_ledger.sh save                            # before the sitting ends (or after a seed):
 #   git add results/c2-96000 && git commit                  #   state, finished seeds' results and logs
 #
-# `run` after a killed segment goes on from the partial states (checkpoints.Partial); each segment's
-# log is kept (runs/c2-96000-sS.log.1, .2, ...) and `save` joins them beside the landed seed.
+# `run` trains the first planned seed not yet landed, `run SEED` another (a second core or a device
+# trains more at once: each seed has its own checkpoint folder). After a killed segment it goes on from
+# the partial states (checkpoints.Partial); each segment's log is kept (runs/c2-96000-sS.log.1, .2,
+# ...) and `save` joins them beside the landed seed. `save` lands every finished seed and keeps the
+# state of every unfinished one.
 # (Notes go below the case, never above it: a running bash reads this file at its old offset.)
 set -euo pipefail
 PIN=ab1afef  # the commit that adds the plan; fingerprint 60e1a8ff47c3c273 (results/plan.json: certified)
 root=$(cd "$(dirname "$0")/.." && pwd)
-state=$root/results/c2-96000/state; ckpt=$root/runs/c2-96000-checkpoints; wt=${C2_WORKTREE:-/tmp/c2-$PIN}
-next_seed() {
-  for s in $(seq 20 44); do [ -e "$root/results/c2-96000/s$s.json" ] || { echo "$s"; return; }; done
-  echo none
-}
-s=$(next_seed)
+out=$root/results/c2-96000; state=$out/state; wt=${C2_WORKTREE:-/tmp/c2-$PIN}
+planned=$(seq 20 44)
 case "${1:-}" in
   run)
-    [ "$s" = none ] && { echo "all 25 seeds are in results/c2-96000/" >&2; exit 0; }
+    s=${2:-}
+    if [ -z "$s" ]; then for p in $planned; do [ -e "$out/s$p.json" ] || { s=$p; break; }; done; fi
+    [ -z "$s" ] && { echo "all 25 seeds are in $out/" >&2; exit 0; }
+    echo " $planned " | tr '\n' ' ' | grep -q " $s " || { echo "error: seed $s is not one of the plan's 20-44" >&2; exit 2; }
+    [ -e "$out/s$s.json" ] && { echo "error: seed $s is already landed ($out/s$s.json)" >&2; exit 2; }
     [ -d "$wt" ] || git -C "$root" worktree add -q "$wt" "$PIN"
-    mkdir -p "$ckpt" "$root/runs"
-    if [ -d "$state" ]; then cp -p "$state"/* "$ckpt"/ 2>/dev/null || true; fi
+    ckpt=$root/runs/c2-96000-checkpoints-s$s; mkdir -p "$ckpt"
+    if [ -d "$state" ]; then cp -p "$state"/*-seed$s.* "$ckpt"/ 2>/dev/null || true; fi
     log=$root/runs/c2-96000-s$s.log; n=1
     while [ -e "$log.$n" ]; do n=$((n + 1)); done
     if [ -e "$log" ]; then mv "$log" "$log.$n"; fi
@@ -34,18 +37,22 @@ case "${1:-}" in
        --train-steps 96000 --seeds "$s" --eval-seed 400000 --episodes-per-task 200 --jobs 1 \
        --ckpt-dir "$ckpt" --out "$root/runs/c2-96000-s$s") > "$log" 2>&1 ;;
   save)
-    [ "$s" = none ] && exit 0
     mkdir -p "$state"
-    if [ -e "$root/runs/c2-96000-s$s/results.json" ]; then  # the seed is done: land it, drop its state
-      cp "$root/runs/c2-96000-s$s/results.json" "$root/results/c2-96000/s$s.json"
-      cat $(ls "$root"/runs/c2-96000-s$s.log.* 2>/dev/null | sort -t. -k3 -n) "$root/runs/c2-96000-s$s.log" \
-        > "$root/results/c2-96000/s$s.log"
-      rm -f "$state"/*-seed$s.*
-      echo "landed seed $s: results/c2-96000/s$s.json"
-    else  # part-way: the finished policies and the partial states of this seed
-      rm -f "$state"/*
-      cp -p "$ckpt"/*-seed$s.pt "$ckpt"/*-seed$s.partial "$state"/ 2>/dev/null || true
-      echo "saved seed $s part-way: $(ls "$state" | tr '\n' ' ')"
-    fi ;;
-  *) echo "usage: benchmarks/c2_ledger.sh run|save" >&2; exit 2 ;;
+    for s in $planned; do
+      [ -e "$out/s$s.json" ] && continue
+      if [ -e "$root/runs/c2-96000-s$s/results.json" ]; then  # the seed is done: land it, drop its state
+        cp "$root/runs/c2-96000-s$s/results.json" "$out/s$s.json"
+        cat $(ls "$root"/runs/c2-96000-s$s.log.* 2>/dev/null | sort -t. -k3 -n) "$root/runs/c2-96000-s$s.log" > "$out/s$s.log"
+        rm -f "$state"/*-seed$s.*
+        echo "landed seed $s: $out/s$s.json"
+      else  # part-way: from its own checkpoint folder (or the shared one of seed 20's first segment)
+        src=$root/runs/c2-96000-checkpoints-s$s; [ -d "$src" ] || src=$root/runs/c2-96000-checkpoints
+        ls "$src"/*-seed$s.* > /dev/null 2>&1 || continue
+        rm -f "$state"/*-seed$s.*
+        cp -p "$src"/*-seed$s.* "$state"/
+        echo "saved seed $s part-way: $(cd "$state" && ls *-seed$s.* | tr '\n' ' ')"
+      fi
+    done ;;
+  *) echo "usage: benchmarks/c2_ledger.sh run [SEED] | save" >&2; exit 2 ;;
 esac
+# (Notes go here, below the case.)

@@ -165,13 +165,14 @@ def c2_ledger(folder: str = C2_FOLDER, planned=None, steps: int = C2_STEPS, eval
     (sS.json), merged; MoH{10,20,30} against the best single horizon on them, with the 95 % and
     the 98.3 % interval (Holm's strictest step, C3 and C4 not run there); "interim" until the plan's
     seeds (results/plan.json) are all in, then the verdict off the 98.3 % interval; the 24,000-step
-    row of the decisive runs beside it. Seeds out of the plan's order are an error, not skipped."""
+    row of the decisive runs beside it. A seed the plan does not name is an error, not skipped; the
+    planned ones may land in any order (no verdict is read before the last)."""
     planned = list(comparable.PLAN["c2_96000_seeds"] if planned is None else planned)
     merged = _merged_batches(folder, "runs")
     seeds = [] if merged is None else list(merged["config"]["seeds"])
-    if seeds != planned[:len(seeds)]:
-        raise ValueError(f"{folder}: holds training seeds {seeds}, expected the plan's first ones in order, "
-                         f"{planned[:len(seeds)]}")
+    if not set(seeds) <= set(planned):
+        raise ValueError(f"{folder}: holds training seeds {sorted(set(seeds) - set(planned))} that the plan "
+                         f"({claims.seed_list(planned)}) does not name")
     status = f"{len(seeds)} of the {len(planned)} planned training seeds ({claims.seed_list(planned)}) are in"
     names = (registry.H10, registry.H20, registry.H30, registry.MOH3)
     confidence = 1 - family.ALPHA / len(family.FAMILY)

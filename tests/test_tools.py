@@ -995,5 +995,5 @@ def test_the_c2_ledger_reads_interim_until_the_planned_seeds_are_in_then_off_the
     _, wide = page_sources.paired.paired_difference(a, b, 0.95)
     assert strict[0] <= wide[0] and strict[1] >= wide[1] and strict != wide  # it holds the 95 % one
     assert f"[{100 * strict[0]:+.1f}, {100 * strict[1]:+.1f}] | **{page_sources.paired.verdict(strict)}** |" in final
-    with pytest.raises(ValueError, match="holds training seeds \\[0, 1\\], expected the plan's first ones in order"):
-        page_sources.c2_ledger(str(tmp_path), planned=[1, 0], eval_seed=100000)
+    with pytest.raises(ValueError, match="holds training seeds \\[0\\] that the plan \\(1, 2\\) does not name"):
+        page_sources.c2_ledger(str(tmp_path), planned=[1, 2], eval_seed=100000)
