@@ -138,7 +138,8 @@ def bottom_line() -> str:
 
 def _c2_status() -> str:
     """Where C2 at 96,000 steps stands, in the README's words: the seeds landed so far."""
-    landed = len(_batch_files(C2_FOLDER))
+    merged = _merged_batches(C2_FOLDER, "runs")
+    landed = 0 if merged is None else len(merged["config"]["seeds"])
     return (f"C2 there trains a seed a sitting, {landed} of {len(comparable.PLAN['c2_96000_seeds'])} in "
             "([the ledger](docs/results.md#the-decisive-runs))")
 
@@ -158,6 +159,14 @@ def _regime_reading(steps: int) -> str:
 
 C2_FOLDER = "results/c2-96000"
 C2_STEPS, C2_EVAL_SEED = 96_000, 400_000  # docs/benchmark.md, decision 4, "C2 at 96,000 steps"
+C2_NAMES = (registry.H10, registry.H20, registry.H30, registry.MOH3)
+
+
+def _c2_numbers(runs: list[dict], best: str, tasks: list[str], confidence: float) -> tuple[list[float], tuple]:
+    """Each of C2_NAMES' mean average success (%), and MoH{10,20,30} − `best`'s interval at `confidence`."""
+    _, ci = paired.paired_difference(paired.outcomes(runs, registry.MOH3, tasks)[1],
+                                     paired.outcomes(runs, best, tasks)[1], confidence)
+    return [100 * np.mean([r["avg_success"] for r in runs if r["name"] == n]) for n in C2_NAMES], ci
 
 
 def c2_ledger(folder: str = C2_FOLDER, planned=None, steps: int = C2_STEPS, eval_seed: int = C2_EVAL_SEED) -> str:
@@ -174,31 +183,26 @@ def c2_ledger(folder: str = C2_FOLDER, planned=None, steps: int = C2_STEPS, eval
         raise ValueError(f"{folder}: holds training seeds {sorted(set(seeds) - set(planned))} that the plan "
                          f"({claims.seed_list(planned)}) does not name")
     status = f"{len(seeds)} of the {len(planned)} planned training seeds ({claims.seed_list(planned)}) are in"
-    names = (registry.H10, registry.H20, registry.H30, registry.MOH3)
+    names = C2_NAMES
     confidence = 1 - family.ALPHA / len(family.FAMILY)
     pct = lambda lo_hi: f"[{100 * lo_hi[0]:+.1f}, {100 * lo_hi[1]:+.1f}]"  # noqa: E731
     if merged is None:
         row = f"| {steps:,} steps | none yet | " + " | ".join("—" for _ in names) + " | — | — | **not yet read** |"
     else:
         cfg = merged["config"]
-        if (cfg["train_steps"], cfg["eval_seed"]) != (steps, eval_seed):
-            raise ValueError(f"{folder}: ran {cfg['train_steps']} steps on episodes from {cfg['eval_seed']}, "
-                             f"expected {steps} and {eval_seed}")
+        if (cfg["train_steps"], cfg["eval_seed"], cfg["episodes_per_task"]) != (steps, eval_seed, 200):
+            raise ValueError(f"{folder}: ran {cfg['train_steps']} steps on {cfg['episodes_per_task']} episodes a task "
+                             f"from {cfg['eval_seed']}, expected {steps} on 200 from {eval_seed}")
         runs, tasks = merged["runs"], merged["tasks"]
         best = claims._best_single(runs, cfg["n_exec"])
         (c,) = paired.compare(runs, registry.MOH3, best, tasks, only=["average"])
-        _, strict = paired.paired_difference(paired.outcomes(runs, registry.MOH3, tasks)[1],
-                                             paired.outcomes(runs, best, tasks)[1], confidence)
+        means, strict = _c2_numbers(runs, best, tasks, confidence)
         verdict = paired.verdict(strict) if len(seeds) == len(planned) else "interim"
-        means = [100 * np.mean([r["avg_success"] for r in runs if r["name"] == n]) for n in names]
         row = (f"| {steps:,} steps | {claims.seed_list(seeds)} | " + " | ".join(f"{v:.1f}" for v in means) +
                f" | {best}: {claims._pts(c)} | {pct(strict)} | **{verdict}** |")
     decisive = _decisive_merged()
     (earlier,) = [r for r in claims.default_claims(decisive) if r["id"] == "C2"]
-    runs, tasks = decisive["runs"], decisive["tasks"]
-    _, strict = paired.paired_difference(paired.outcomes(runs, registry.MOH3, tasks)[1],
-                                         paired.outcomes(runs, earlier["b"], tasks)[1], confidence)
-    means = [100 * np.mean([r["avg_success"] for r in runs if r["name"] == n]) for n in names]
+    means, strict = _c2_numbers(decisive["runs"], earlier["b"], decisive["tasks"], confidence)
     lines = [f"| regime | training seeds | {' | '.join(names)} | MoH{{10,20,30}} − the best single | "
              f"{100 * confidence:.1f} % interval | verdict |", "| --- | --- | " + "--- | " * len(names) + "--- | --- | --- |",
              row, f"| 24,000 steps (the Claims table) | {claims.seed_list(decisive['config']['seeds'])} | "

@@ -976,15 +976,16 @@ def test_the_c2_ledger_reads_interim_until_the_planned_seeds_are_in_then_off_the
     the verdict of the 98.3 % interval (Holm's first step for a family of three), not the 95 %."""
     both = json.loads(runs["both"].read_text())
     assert "**not yet read** |" in page_sources.c2_ledger(str(tmp_path), planned=[0, 1])
-    rng = np.random.default_rng(0)  # 40 episodes a task that vary, so that the two intervals differ
+    rng = np.random.default_rng(0)  # 200 episodes a task that vary, so that the two intervals differ
     for r in both["runs"]:
-        outcomes = {t: rng.binomial(1, 0.7 if r["name"] == "MoH{10,20,30}" else 0.5, 40).tolist() for t in both["tasks"]}
-        r.update(outcomes=outcomes, success={t: float(np.mean(o)) for t, o in outcomes.items()}, episodes_per_task=40,
+        outcomes = {t: rng.binomial(1, 0.7 if r["name"] == "MoH{10,20,30}" else 0.5, 200).tolist() for t in both["tasks"]}
+        r.update(outcomes=outcomes, success={t: float(np.mean(o)) for t, o in outcomes.items()}, episodes_per_task=200,
                  out_of_steps={t: 0 for t in both["tasks"]})
         r["avg_success"] = float(np.mean(list(r["success"].values())))
-    both["config"]["episodes_per_task"] = 40
+    both["config"]["episodes_per_task"] = 200
     (tmp_path / "s0-1.json").write_text(json.dumps({**both, "config": {**both["config"], "train_steps": 96000}}))
-    with pytest.raises(ValueError, match="ran 96000 steps on episodes from 100000, expected 96000 and 400000"):
+    with pytest.raises(ValueError, match="ran 96000 steps on 200 episodes a task from 100000, expected 96000 on 200 "
+                                         "from 400000"):
         page_sources.c2_ledger(str(tmp_path), planned=[0, 1])
     interim = page_sources.c2_ledger(str(tmp_path), planned=[0, 1, 2], eval_seed=100000)
     assert "**interim**" in interim and "2 of the 3 planned training seeds (0–2) are in" in interim
