@@ -140,7 +140,7 @@ def _c2_status() -> str:
     """Where C2 at 96,000 steps stands, in the README's words: the seeds landed so far."""
     merged = _merged_batches(C2_FOLDER, "runs")
     landed = 0 if merged is None else len(merged["config"]["seeds"])
-    return (f"C2 there trains a seed a sitting, {landed} of {len(comparable.PLAN['c2_96000_seeds'])} in "
+    return (f"C2 there trains across sittings, {landed} of its {len(comparable.PLAN['c2_96000_seeds'])} seeds in "
             "([the ledger](docs/results.md#the-decisive-runs))")
 
 
@@ -182,7 +182,8 @@ def c2_ledger(folder: str = C2_FOLDER, planned=None, steps: int = C2_STEPS, eval
     if not set(seeds) <= set(planned):
         raise ValueError(f"{folder}: holds training seeds {sorted(set(seeds) - set(planned))} that the plan "
                          f"({claims.seed_list(planned)}) does not name")
-    status = f"{len(seeds)} of the {len(planned)} planned training seeds ({claims.seed_list(planned)}) are in"
+    status = (f"{len(seeds)} of the {len(planned)} planned training seeds ({claims.seed_list(planned)}) "
+              f"{'is' if len(seeds) == 1 else 'are'} in")
     names = C2_NAMES
     confidence = 1 - family.ALPHA / len(family.FAMILY)
     pct = lambda lo_hi: f"[{100 * lo_hi[0]:+.1f}, {100 * lo_hi[1]:+.1f}]"  # noqa: E731
