@@ -8,6 +8,7 @@
 #   nohup benchmarks/c2_ledger.sh run > /dev/null 2>&1 &   # restores results/c2-96000/state/, trains
 #   benchmarks/c2_ledger.sh save                            # before the sitting ends (or after a seed):
 #   git add results/c2-96000 && git commit                  #   state, finished seeds' results and logs
+#   benchmarks/c2_ledger.sh status                          # landed seeds, and how far the others are
 #
 # `run` trains the first planned seed not yet landed, `run SEED` another (a second core or a device
 # trains more at once: each seed has its own checkpoint folder). After a killed segment it goes on from
@@ -53,6 +54,19 @@ case "${1:-}" in
         echo "saved seed $s part-way: $(cd "$state" && ls *-seed$s.* | tr '\n' ' ')"
       fi
     done ;;
-  *) echo "usage: benchmarks/c2_ledger.sh run [SEED] | save" >&2; exit 2 ;;
+  status)  # what is landed, and how far each unlanded seed is (its own folder, else the committed state)
+    for s in $planned; do
+      if [ -e "$out/s$s.json" ]; then echo "seed $s: landed"; continue; fi
+      src=$root/runs/c2-96000-checkpoints-s$s; ls "$src"/*-seed$s.* > /dev/null 2>&1 || src=$state
+      ls "$src"/*-seed$s.* > /dev/null 2>&1 || continue
+      "$root/.venv/bin/python" - "$src" "$s" <<'PY'
+import pathlib, sys, torch
+folder, seed = pathlib.Path(sys.argv[1]), sys.argv[2]
+parts = [f"{f.name.split('-seed')[0]} " + (f"at step {torch.load(f, weights_only=True)['step']:,}"
+         if f.suffix == ".partial" else "finished") for f in sorted(folder.glob(f"*-seed{seed}.*"))]
+print(f"seed {seed}: " + ", ".join(parts) + f" ({folder})")
+PY
+    done ;;
+  *) echo "usage: benchmarks/c2_ledger.sh run [SEED] | save | status" >&2; exit 2 ;;
 esac
 # (Notes go here, below the case.)
