@@ -199,6 +199,10 @@ def c2_ledger(folder: str = C2_FOLDER, planned=None, steps: int = C2_STEPS, eval
         (c,) = paired.compare(runs, registry.MOH3, best, tasks, only=["average"])
         means, strict = _c2_numbers(runs, best, tasks, confidence)
         verdict = paired.verdict(strict) if len(seeds) == len(planned) else "interim"
+        capped = [t for t in tasks if paired.at_ceiling(runs, names, t)]
+        if capped:  # where the four cannot differ: the average moves with the other tasks only
+            status += (f"; every policy at ≥ {100 * paired.CEILING:.0f} % (or every one ≤ {100 - 100 * paired.CEILING:.0f} %) "
+                       f"on {', '.join(capped)}, so the average moves with {', '.join(t for t in tasks if t not in capped)}")
         row = (f"| {steps:,} steps | {claims.seed_list(seeds)} | " + " | ".join(f"{v:.1f}" for v in means) +
                f" | {best}: {claims._pts(c)} | {pct(strict)} | **{verdict}** |")
     decisive = _decisive_merged()

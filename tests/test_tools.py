@@ -988,7 +988,17 @@ def test_the_c2_ledger_reads_interim_until_the_planned_seeds_are_in_then_off_the
                                          "from 400000"):
         page_sources.c2_ledger(str(tmp_path), planned=[0, 1])
     interim = page_sources.c2_ledger(str(tmp_path), planned=[0, 1, 2], eval_seed=100000)
-    assert "**interim**" in interim and "2 of the 3 planned training seeds (0–2) are in" in interim
+    assert "**interim**" in interim and "2 of the 3 planned training seeds (0–2) are in;" in interim
+    assert "every policy at ≥ 95 %" not in interim
+    capped, first = json.loads(json.dumps(both)), both["tasks"][0]  # every policy succeeds on the first task
+    for r in capped["runs"]:
+        r["outcomes"][first], r["success"][first] = [1] * 200, 1.0
+        r["avg_success"] = float(np.mean(list(r["success"].values())))
+    (tmp_path / "s0-1.json").write_text(json.dumps({**capped, "config": {**capped["config"], "train_steps": 96000}}))
+    rest = ", ".join(capped["tasks"][1:])
+    assert (f"are in; every policy at ≥ 95 % (or every one ≤ 5 %) on {first}, so the average moves with {rest};"
+            in page_sources.c2_ledger(str(tmp_path), planned=[0, 1, 2], eval_seed=100000))
+    (tmp_path / "s0-1.json").write_text(json.dumps({**both, "config": {**both["config"], "train_steps": 96000}}))
     final = page_sources.c2_ledger(str(tmp_path), planned=[0, 1], eval_seed=100000)
     best = page_sources.claims._best_single(both["runs"], both["config"]["n_exec"])
     a, b = (page_sources.paired.outcomes(both["runs"], n, both["tasks"])[1] for n in ("MoH{10,20,30}", best))
