@@ -136,12 +136,32 @@ def bottom_line() -> str:
             f"{min(singles):.1f}–{max(singles):.1f} %: {_regime_reading(steps)}; {_c2_status()}.\n")
 
 
-def _c2_status() -> str:
-    """Where C2 at 96,000 steps stands, in the README's words: the seeds landed so far."""
-    merged = _merged_batches(C2_FOLDER, "runs")
-    landed = 0 if merged is None else len(merged["config"]["seeds"])
-    return (f"C2 there trains across sittings, {landed} of its {len(comparable.PLAN['c2_96000_seeds'])} seeds in "
-            "([the ledger](docs/results.md#the-decisive-runs))")
+def _c2_status(folder: str | None = None, planned=None) -> str:
+    """Where C2 at 96,000 steps stands, in the README's words: the seeds landed so far, or, once the
+    plan's seeds are all in, what training longer did to MoH's edge (the verdict of the
+    family-wise interval, beside the 24,000-step difference)."""
+    read = _c2_read(C2_FOLDER if folder is None else folder, planned)
+    link = "([the ledger](docs/results.md#the-decisive-runs))"
+    if read is None or read["verdict"] == "interim":
+        landed = 0 if read is None else len(read["seeds"])
+        return f"C2 there trains across sittings, {landed} of its {len(_c2_plan(planned))} seeds in {link}"
+    (earlier,) = [r for r in claims.default_claims(_decisive_merged()) if r["id"] == "C2"]
+    free = [t for t in read["tasks"] if t not in read["capped"]]
+    where = (f"; only {', '.join(free[:-1]) + ' and ' * (len(free) > 1) + free[-1]} can move it there "
+             f"({', '.join(read['capped'])} at the ceiling)" if read["capped"] else "")
+    return (f"trained to {read['steps']:,} steps (seeds {claims.seed_list(read['seeds'])}, fresh episodes), "
+            f"{registry.MOH3} − {read['best']} is {claims._pts(read['c'])}, {100 * read['confidence']:.1f} % "
+            f"{_pct(read['strict'])}: **{read['verdict']}** family-wise, against {claims._pts(earlier)} at 24,000 steps "
+            f"— {C2_EDGE[read['verdict']]}{where} {link}")
+
+
+# What the verdict of C2 at 96,000 steps says of MoH's edge (README); "level" is within ±MARGIN,
+# wider than the paper's own +0.6, so it cannot tell an edge that size from none.
+C2_EDGE = {"held": "MoH's edge survives",
+           "not held": "the best single horizon beats MoH there",
+           "level": (f"MoH's edge is gone, level with the best single horizon within ±{100 * paired.MARGIN:.0f} points "
+                     "(an edge the paper's size would read the same)"),
+           "undecided": "whether MoH's edge survives is undecided at the planned seeds"}
 
 
 def _regime_reading(steps: int) -> str:
@@ -169,53 +189,73 @@ def _c2_numbers(runs: list[dict], best: str, tasks: list[str], confidence: float
     return [100 * np.mean([r["avg_success"] for r in runs if r["name"] == n]) for n in C2_NAMES], ci
 
 
-def c2_ledger(folder: str = C2_FOLDER, planned=None, steps: int = C2_STEPS, eval_seed: int = C2_EVAL_SEED) -> str:
-    """C2 at the learning curve's S, the ledger across sittings: the seeds landed in `folder`
-    (sS.json), merged; MoH{10,20,30} against the best single horizon on them, with the 95 % and
-    the 98.3 % interval (Holm's strictest step, C3 and C4 not run there); "interim" until the plan's
-    seeds (results/plan.json) are all in, then the verdict off the 98.3 % interval; the 24,000-step
-    row of the decisive runs beside it. A seed the plan does not name is an error, not skipped; the
-    planned ones may land in any order (no verdict is read before the last)."""
-    planned = list(comparable.PLAN["c2_96000_seeds"] if planned is None else planned)
+def _c2_plan(planned=None) -> list[int]:
+    return list(comparable.PLAN["c2_96000_seeds"] if planned is None else planned)
+
+
+def _pct(lo_hi) -> str:
+    return f"[{100 * lo_hi[0]:+.1f}, {100 * lo_hi[1]:+.1f}]"
+
+
+def _c2_read(folder: str = C2_FOLDER, planned=None, steps: int = C2_STEPS, eval_seed: int = C2_EVAL_SEED) -> dict | None:
+    """The ledger of C2 at the learning curve's S, read: the seeds landed in `folder` (sS.json),
+    merged; MoH{10,20,30} against the best single horizon on them, with the 95 % (`c`) and the
+    98.3 % interval (`strict`: Holm's strictest step, C3 and C4 not run there); the verdict off
+    `strict` once the plan's seeds (results/plan.json) are all in, "interim" until then; the tasks
+    where all four are at a ceiling. None before a seed lands. A seed the plan does not name is an
+    error, not skipped; the planned ones may land in any order (no verdict is read before the last)."""
+    planned = _c2_plan(planned)
     merged = _merged_batches(folder, "runs")
-    seeds = [] if merged is None else list(merged["config"]["seeds"])
+    if merged is None:
+        return None
+    seeds = list(merged["config"]["seeds"])
     if not set(seeds) <= set(planned):
         raise ValueError(f"{folder}: holds training seeds {sorted(set(seeds) - set(planned))} that the plan "
                          f"({claims.seed_list(planned)}) does not name")
-    status = (f"{len(seeds)} of the {len(planned)} planned training seeds ({claims.seed_list(planned)}) "
-              f"{'is' if len(seeds) == 1 else 'are'} in")
-    names = C2_NAMES
+    cfg = merged["config"]
+    if (cfg["train_steps"], cfg["eval_seed"], cfg["episodes_per_task"]) != (steps, eval_seed, 200):
+        raise ValueError(f"{folder}: ran {cfg['train_steps']} steps on {cfg['episodes_per_task']} episodes a task "
+                         f"from {cfg['eval_seed']}, expected {steps} on 200 from {eval_seed}")
+    runs, tasks = merged["runs"], merged["tasks"]
+    best = claims._best_single(runs, cfg["n_exec"])
+    (c,) = paired.compare(runs, registry.MOH3, best, tasks, only=["average"])
     confidence = 1 - family.ALPHA / len(family.FAMILY)
-    pct = lambda lo_hi: f"[{100 * lo_hi[0]:+.1f}, {100 * lo_hi[1]:+.1f}]"  # noqa: E731
-    if merged is None:
-        row = f"| {steps:,} steps | none yet | " + " | ".join("—" for _ in names) + " | — | — | **not yet read** |"
+    means, strict = _c2_numbers(runs, best, tasks, confidence)
+    return {"seeds": seeds, "planned": planned, "steps": steps, "best": best, "c": c, "means": means,
+            "strict": strict, "confidence": confidence, "tasks": tasks,
+            "verdict": paired.verdict(strict) if len(seeds) == len(planned) else "interim",
+            "capped": [t for t in tasks if paired.at_ceiling(runs, C2_NAMES, t)]}
+
+
+def c2_ledger(folder: str = C2_FOLDER, planned=None, steps: int = C2_STEPS, eval_seed: int = C2_EVAL_SEED) -> str:
+    """C2 at the learning curve's S, the ledger across sittings (`_c2_read`) as a table, with the
+    24,000-step row of the decisive runs beside it."""
+    read = _c2_read(folder, planned, steps, eval_seed)
+    planned = _c2_plan(planned)
+    landed = 0 if read is None else len(read["seeds"])
+    status = (f"{landed} of the {len(planned)} planned training seeds ({claims.seed_list(planned)}) "
+              f"{'is' if landed == 1 else 'are'} in")
+    confidence = 1 - family.ALPHA / len(family.FAMILY)
+    if read is None:
+        row = f"| {steps:,} steps | none yet | " + " | ".join("—" for _ in C2_NAMES) + " | — | — | **not yet read** |"
     else:
-        cfg = merged["config"]
-        if (cfg["train_steps"], cfg["eval_seed"], cfg["episodes_per_task"]) != (steps, eval_seed, 200):
-            raise ValueError(f"{folder}: ran {cfg['train_steps']} steps on {cfg['episodes_per_task']} episodes a task "
-                             f"from {cfg['eval_seed']}, expected {steps} on 200 from {eval_seed}")
-        runs, tasks = merged["runs"], merged["tasks"]
-        best = claims._best_single(runs, cfg["n_exec"])
-        (c,) = paired.compare(runs, registry.MOH3, best, tasks, only=["average"])
-        means, strict = _c2_numbers(runs, best, tasks, confidence)
-        verdict = paired.verdict(strict) if len(seeds) == len(planned) else "interim"
-        capped = [t for t in tasks if paired.at_ceiling(runs, names, t)]
-        if capped:  # where the four cannot differ: the average moves with the other tasks only
+        if read["capped"]:  # where the four cannot differ: the average moves with the other tasks only
             status += (f"; every policy at ≥ {100 * paired.CEILING:.0f} % (or every one ≤ {100 - 100 * paired.CEILING:.0f} %) "
-                       f"on {', '.join(capped)}, so the average moves with {', '.join(t for t in tasks if t not in capped)}")
-        row = (f"| {steps:,} steps | {claims.seed_list(seeds)} | " + " | ".join(f"{v:.1f}" for v in means) +
-               f" | {best}: {claims._pts(c)} | {pct(strict)} | **{verdict}** |")
+                       f"on {', '.join(read['capped'])}, so the average moves with "
+                       f"{', '.join(t for t in read['tasks'] if t not in read['capped'])}")
+        row = (f"| {steps:,} steps | {claims.seed_list(read['seeds'])} | " + " | ".join(f"{v:.1f}" for v in read["means"])
+               + f" | {read['best']}: {claims._pts(read['c'])} | {_pct(read['strict'])} | **{read['verdict']}** |")
     decisive = _decisive_merged()
     (earlier,) = [r for r in claims.default_claims(decisive) if r["id"] == "C2"]
     means, strict = _c2_numbers(decisive["runs"], earlier["b"], decisive["tasks"], confidence)
-    lines = [f"| regime | training seeds | {' | '.join(names)} | MoH{{10,20,30}} − the best single | "
-             f"{100 * confidence:.1f} % interval | verdict |", "| --- | --- | " + "--- | " * len(names) + "--- | --- | --- |",
+    lines = [f"| regime | training seeds | {' | '.join(C2_NAMES)} | MoH{{10,20,30}} − the best single | "
+             f"{100 * confidence:.1f} % interval | verdict |", "| --- | --- | " + "--- | " * len(C2_NAMES) + "--- | --- | --- |",
              row, f"| 24,000 steps (the Claims table) | {claims.seed_list(decisive['config']['seeds'])} | "
-             + " | ".join(f"{v:.1f}" for v in means) + f" | {earlier['b']}: {claims._pts(earlier)} | {pct(strict)} | "
+             + " | ".join(f"{v:.1f}" for v in means) + f" | {earlier['b']}: {claims._pts(earlier)} | {_pct(strict)} | "
              f"**{earlier['verdict']}**; family-wise {claims.family_cell(earlier['family'])} |"]
     return ("\n".join(lines) + f"\n\n{status}; average success (%) over the tasks, 200 episodes per task from "
             f"{eval_seed:,} at {steps:,} steps (from 300,000 at 24,000); paired differences in points"
-            + ("." if merged is not None else f"; the first trains across sittings ({folder}/state/)."))
+            + ("." if read is not None else f"; the first trains across sittings ({folder}/state/)."))
 
 
 def family_plan_page() -> str:

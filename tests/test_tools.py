@@ -1008,3 +1008,26 @@ def test_the_c2_ledger_reads_interim_until_the_planned_seeds_are_in_then_off_the
     assert f"[{100 * strict[0]:+.1f}, {100 * strict[1]:+.1f}] | **{page_sources.paired.verdict(strict)}** |" in final
     with pytest.raises(ValueError, match="holds training seeds \\[0\\] that the plan \\(1, 2\\) does not name"):
         page_sources.c2_ledger(str(tmp_path), planned=[1, 2], eval_seed=100000)
+
+
+def test_the_readme_reads_what_longer_training_did_to_c2_only_once_every_planned_seed_is_in(runs, tmp_path, monkeypatch):
+    """The README's regime line counts the ledger's seeds while it is interim, and only with all of
+    them says what the verdict means for MoH's edge, the tasks at a ceiling named."""
+    both = json.loads(runs["both"].read_text())
+    first = both["tasks"][0]
+    for r in both["runs"]:  # every policy succeeds on the first task; MoH{10,20,30} loses on the others
+        outcomes = {t: [1] * 200 if t == first else ([0] * 200 if r["name"] == "MoH{10,20,30}" else [1] * 200)
+                    for t in both["tasks"]}
+        r.update(outcomes=outcomes, success={t: float(np.mean(o)) for t, o in outcomes.items()}, episodes_per_task=200,
+                 out_of_steps={t: 0 for t in both["tasks"]})
+        r["avg_success"] = float(np.mean(list(r["success"].values())))
+    both["config"].update(episodes_per_task=200, train_steps=96000, eval_seed=400000)
+    assert page_sources._c2_status(str(tmp_path), planned=[0, 1]).startswith("C2 there trains across sittings, 0 of its 2 ")
+    (tmp_path / "s0-1.json").write_text(json.dumps(both))
+    assert page_sources._c2_status(str(tmp_path), planned=[0, 1, 2]).startswith("C2 there trains across sittings, 2 of its 3 ")
+    final = page_sources._c2_status(str(tmp_path), planned=[0, 1])
+    assert "trained to 96,000 steps (seeds 0, 1, fresh episodes)" in final and "**not held** family-wise" in final
+    assert page_sources.C2_EDGE["not held"] in final
+    *rest, last = both["tasks"][1:]
+    assert f"only {', '.join(rest)} and {last} can move it there ({first} at the ceiling)" in final
+    assert page_sources.C2_EDGE.keys() == {"held", "not held", "level", "undecided"}  # every verdict has its words
