@@ -145,13 +145,15 @@ def _c2_status(folder: str | None = None, planned=None) -> str:
     if read is None or read["verdict"] == "interim":
         landed = 0 if read is None else len(read["seeds"])
         return f"C2 there trains across sittings, {landed} of its {len(_c2_plan(planned))} seeds in {link}"
-    (earlier,) = [r for r in claims.default_claims(_decisive_merged()) if r["id"] == "C2"]
-    free = [t for t in read["tasks"] if t not in read["capped"]]
+    decisive = _decisive_merged()
+    (earlier,) = [r for r in claims.default_claims(decisive) if r["id"] == "C2"]
+    free = read["free"]
     where = (f"; only {', '.join(free[:-1]) + ' and ' * (len(free) > 1) + free[-1]} can move it there "
              f"({', '.join(read['capped'])} at the ceiling)" if read["capped"] else "")
     return (f"trained to {read['steps']:,} steps (seeds {claims.seed_list(read['seeds'])}, fresh episodes), "
-            f"{registry.MOH3} − {read['best']} is {claims._pts(read['c'])}, {100 * read['confidence']:.1f} % "
-            f"{_pct(read['strict'])}: **{read['verdict']}** family-wise, against {claims._pts(earlier)} at 24,000 steps "
+            f"{registry.MOH3} − {read['best']} is {claims._pts(read['c'])}, {100 * C2_CONFIDENCE:.1f} % "
+            f"{_pct(read['strict'])}: **{read['verdict']}** family-wise, against {claims._pts(earlier)} at "
+            f"{decisive['config']['train_steps']:,} steps "
             f"— {C2_EDGE[read['verdict']]}{where} {link}")
 
 
@@ -180,6 +182,7 @@ def _regime_reading(steps: int) -> str:
 C2_FOLDER = "results/c2-96000"
 C2_STEPS, C2_EVAL_SEED = 96_000, 400_000  # docs/benchmark.md, decision 4, "C2 at 96,000 steps"
 C2_NAMES = (registry.H10, registry.H20, registry.H30, registry.MOH3)
+C2_CONFIDENCE = 1 - family.ALPHA / len(family.FAMILY)  # Holm's strictest step: C3 and C4 are not run there
 
 
 def _c2_numbers(runs: list[dict], best: str, tasks: list[str], confidence: float) -> tuple[list[float], tuple]:
@@ -219,12 +222,11 @@ def _c2_read(folder: str = C2_FOLDER, planned=None, steps: int = C2_STEPS, eval_
     runs, tasks = merged["runs"], merged["tasks"]
     best = claims._best_single(runs, cfg["n_exec"])
     (c,) = paired.compare(runs, registry.MOH3, best, tasks, only=["average"])
-    confidence = 1 - family.ALPHA / len(family.FAMILY)
-    means, strict = _c2_numbers(runs, best, tasks, confidence)
-    return {"seeds": seeds, "planned": planned, "steps": steps, "best": best, "c": c, "means": means,
-            "strict": strict, "confidence": confidence, "tasks": tasks,
+    means, strict = _c2_numbers(runs, best, tasks, C2_CONFIDENCE)
+    capped = [t for t in tasks if paired.at_ceiling(runs, C2_NAMES, t)]
+    return {"seeds": seeds, "steps": steps, "best": best, "c": c, "means": means, "strict": strict,
             "verdict": paired.verdict(strict) if len(seeds) == len(planned) else "interim",
-            "capped": [t for t in tasks if paired.at_ceiling(runs, C2_NAMES, t)]}
+            "capped": capped, "free": [t for t in tasks if t not in capped]}
 
 
 def c2_ledger(folder: str = C2_FOLDER, planned=None, steps: int = C2_STEPS, eval_seed: int = C2_EVAL_SEED) -> str:
@@ -235,21 +237,19 @@ def c2_ledger(folder: str = C2_FOLDER, planned=None, steps: int = C2_STEPS, eval
     landed = 0 if read is None else len(read["seeds"])
     status = (f"{landed} of the {len(planned)} planned training seeds ({claims.seed_list(planned)}) "
               f"{'is' if landed == 1 else 'are'} in")
-    confidence = 1 - family.ALPHA / len(family.FAMILY)
     if read is None:
         row = f"| {steps:,} steps | none yet | " + " | ".join("—" for _ in C2_NAMES) + " | — | — | **not yet read** |"
     else:
         if read["capped"]:  # where the four cannot differ: the average moves with the other tasks only
             status += (f"; every policy at ≥ {100 * paired.CEILING:.0f} % (or every one ≤ {100 - 100 * paired.CEILING:.0f} %) "
-                       f"on {', '.join(read['capped'])}, so the average moves with "
-                       f"{', '.join(t for t in read['tasks'] if t not in read['capped'])}")
+                       f"on {', '.join(read['capped'])}, so the average moves with {', '.join(read['free'])}")
         row = (f"| {steps:,} steps | {claims.seed_list(read['seeds'])} | " + " | ".join(f"{v:.1f}" for v in read["means"])
                + f" | {read['best']}: {claims._pts(read['c'])} | {_pct(read['strict'])} | **{read['verdict']}** |")
     decisive = _decisive_merged()
     (earlier,) = [r for r in claims.default_claims(decisive) if r["id"] == "C2"]
-    means, strict = _c2_numbers(decisive["runs"], earlier["b"], decisive["tasks"], confidence)
+    means, strict = _c2_numbers(decisive["runs"], earlier["b"], decisive["tasks"], C2_CONFIDENCE)
     lines = [f"| regime | training seeds | {' | '.join(C2_NAMES)} | MoH{{10,20,30}} − the best single | "
-             f"{100 * confidence:.1f} % interval | verdict |", "| --- | --- | " + "--- | " * len(C2_NAMES) + "--- | --- | --- |",
+             f"{100 * C2_CONFIDENCE:.1f} % interval | verdict |", "| --- | --- | " + "--- | " * len(C2_NAMES) + "--- | --- | --- |",
              row, f"| 24,000 steps (the Claims table) | {claims.seed_list(decisive['config']['seeds'])} | "
              + " | ".join(f"{v:.1f}" for v in means) + f" | {earlier['b']}: {claims._pts(earlier)} | {_pct(strict)} | "
              f"**{earlier['verdict']}**; family-wise {claims.family_cell(earlier['family'])} |"]

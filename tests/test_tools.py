@@ -1010,7 +1010,7 @@ def test_the_c2_ledger_reads_interim_until_the_planned_seeds_are_in_then_off_the
         page_sources.c2_ledger(str(tmp_path), planned=[1, 2], eval_seed=100000)
 
 
-def test_the_readme_reads_what_longer_training_did_to_c2_only_once_every_planned_seed_is_in(runs, tmp_path, monkeypatch):
+def test_the_readme_reads_what_longer_training_did_to_c2_only_once_every_planned_seed_is_in(runs, tmp_path):
     """The README's regime line counts the ledger's seeds while it is interim, and only with all of
     them says what the verdict means for MoH's edge, the tasks at a ceiling named."""
     both = json.loads(runs["both"].read_text())
