@@ -145,8 +145,7 @@ def _c2_status(folder: str | None = None, planned=None) -> str:
     if read is None or read["verdict"] == "interim":
         landed = 0 if read is None else len(read["seeds"])
         return f"C2 there trains across sittings, {landed} of its {len(_c2_plan(planned))} seeds in {link}"
-    decisive = _decisive_merged()
-    (earlier,) = [r for r in claims.default_claims(decisive) if r["id"] == "C2"]
+    decisive, earlier = _c2_earlier()
     free = read["free"]
     where = (f"; only {', '.join(free[:-1]) + ' and ' * (len(free) > 1) + free[-1]} can move it there "
              f"({', '.join(read['capped'])} at the ceiling)" if read["capped"] else "")
@@ -183,6 +182,13 @@ C2_FOLDER = "results/c2-96000"
 C2_STEPS, C2_EVAL_SEED = 96_000, 400_000  # docs/benchmark.md, decision 4, "C2 at 96,000 steps"
 C2_NAMES = (registry.H10, registry.H20, registry.H30, registry.MOH3)
 C2_CONFIDENCE = 1 - family.ALPHA / len(family.FAMILY)  # Holm's strictest step: C3 and C4 are not run there
+
+
+def _c2_earlier() -> tuple[dict, dict]:
+    """The earlier regime C2 is set against: the decisive runs, merged, and their Claims row C2."""
+    decisive = _decisive_merged()
+    (earlier,) = [r for r in claims.default_claims(decisive) if r["id"] == "C2"]
+    return decisive, earlier
 
 
 def _c2_numbers(runs: list[dict], best: str, tasks: list[str], confidence: float) -> tuple[list[float], tuple]:
@@ -245,12 +251,11 @@ def c2_ledger(folder: str = C2_FOLDER, planned=None, steps: int = C2_STEPS, eval
                        f"on {', '.join(read['capped'])}, so the average moves with {', '.join(read['free'])}")
         row = (f"| {steps:,} steps | {claims.seed_list(read['seeds'])} | " + " | ".join(f"{v:.1f}" for v in read["means"])
                + f" | {read['best']}: {claims._pts(read['c'])} | {_pct(read['strict'])} | **{read['verdict']}** |")
-    decisive = _decisive_merged()
-    (earlier,) = [r for r in claims.default_claims(decisive) if r["id"] == "C2"]
+    decisive, earlier = _c2_earlier()
     means, strict = _c2_numbers(decisive["runs"], earlier["b"], decisive["tasks"], C2_CONFIDENCE)
     lines = [f"| regime | training seeds | {' | '.join(C2_NAMES)} | MoH{{10,20,30}} − the best single | "
              f"{100 * C2_CONFIDENCE:.1f} % interval | verdict |", "| --- | --- | " + "--- | " * len(C2_NAMES) + "--- | --- | --- |",
-             row, f"| 24,000 steps (the Claims table) | {claims.seed_list(decisive['config']['seeds'])} | "
+             row, f"| {decisive['config']['train_steps']:,} steps (the Claims table) | {claims.seed_list(decisive['config']['seeds'])} | "
              + " | ".join(f"{v:.1f}" for v in means) + f" | {earlier['b']}: {claims._pts(earlier)} | {_pct(strict)} | "
              f"**{earlier['verdict']}**; family-wise {claims.family_cell(earlier['family'])} |"]
     return ("\n".join(lines) + f"\n\n{status}; average success (%) over the tasks, 200 episodes per task from "
