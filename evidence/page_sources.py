@@ -237,7 +237,7 @@ def _c2_read(folder: str = C2_FOLDER, planned=None, steps: int = C2_STEPS, eval_
 
 def c2_ledger(folder: str = C2_FOLDER, planned=None, steps: int = C2_STEPS, eval_seed: int = C2_EVAL_SEED) -> str:
     """C2 at the learning curve's S, the ledger across sittings (`_c2_read`) as a table, with the
-    24,000-step row of the decisive runs beside it."""
+    decisive runs' row (the Claims table's regime) beside it."""
     read = _c2_read(folder, planned, steps, eval_seed)
     planned = _c2_plan(planned)
     landed = 0 if read is None else len(read["seeds"])
@@ -258,8 +258,10 @@ def c2_ledger(folder: str = C2_FOLDER, planned=None, steps: int = C2_STEPS, eval
              row, f"| {decisive['config']['train_steps']:,} steps (the Claims table) | {claims.seed_list(decisive['config']['seeds'])} | "
              + " | ".join(f"{v:.1f}" for v in means) + f" | {earlier['b']}: {claims._pts(earlier)} | {_pct(strict)} | "
              f"**{earlier['verdict']}**; family-wise {claims.family_cell(earlier['family'])} |"]
+    before = decisive["config"]
     return ("\n".join(lines) + f"\n\n{status}; average success (%) over the tasks, 200 episodes per task from "
-            f"{eval_seed:,} at {steps:,} steps (from 300,000 at 24,000); paired differences in points"
+            f"{eval_seed:,} at {steps:,} steps ({before['episodes_per_task']} from {before['eval_seed']:,} at "
+            f"{before['train_steps']:,}); paired differences in points"
             + ("." if read is not None else f"; the first trains across sittings ({folder}/state/)."))
 
 
