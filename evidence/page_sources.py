@@ -179,7 +179,7 @@ def _regime_reading(steps: int) -> str:
 
 
 C2_FOLDER = "results/c2-96000"
-C2_STEPS, C2_EVAL_SEED = 96_000, 400_000  # docs/benchmark.md, decision 4, "C2 at 96,000 steps"
+C2_STEPS, C2_EVAL_SEED, C2_EPISODES = 96_000, 400_000, 200  # docs/benchmark.md, decision 4, "C2 at 96,000 steps"
 C2_NAMES = (registry.H10, registry.H20, registry.H30, registry.MOH3)
 C2_CONFIDENCE = 1 - family.ALPHA / len(family.FAMILY)  # Holm's strictest step: C3 and C4 are not run there
 
@@ -222,9 +222,9 @@ def _c2_read(folder: str = C2_FOLDER, planned=None, steps: int = C2_STEPS, eval_
         raise ValueError(f"{folder}: holds training seeds {sorted(set(seeds) - set(planned))} that the plan "
                          f"({claims.seed_list(planned)}) does not name")
     cfg = merged["config"]
-    if (cfg["train_steps"], cfg["eval_seed"], cfg["episodes_per_task"]) != (steps, eval_seed, 200):
+    if (cfg["train_steps"], cfg["eval_seed"], cfg["episodes_per_task"]) != (steps, eval_seed, C2_EPISODES):
         raise ValueError(f"{folder}: ran {cfg['train_steps']} steps on {cfg['episodes_per_task']} episodes a task "
-                         f"from {cfg['eval_seed']}, expected {steps} on 200 from {eval_seed}")
+                         f"from {cfg['eval_seed']}, expected {steps} on {C2_EPISODES} from {eval_seed}")
     runs, tasks = merged["runs"], merged["tasks"]
     best = claims._best_single(runs, cfg["n_exec"])
     (c,) = paired.compare(runs, registry.MOH3, best, tasks, only=["average"])
@@ -259,7 +259,7 @@ def c2_ledger(folder: str = C2_FOLDER, planned=None, steps: int = C2_STEPS, eval
              + " | ".join(f"{v:.1f}" for v in means) + f" | {earlier['b']}: {claims._pts(earlier)} | {_pct(strict)} | "
              f"**{earlier['verdict']}**; family-wise {claims.family_cell(earlier['family'])} |"]
     before = decisive["config"]
-    return ("\n".join(lines) + f"\n\n{status}; average success (%) over the tasks, 200 episodes per task from "
+    return ("\n".join(lines) + f"\n\n{status}; average success (%) over the tasks, {C2_EPISODES} episodes per task from "
             f"{eval_seed:,} at {steps:,} steps ({before['episodes_per_task']} from {before['eval_seed']:,} at "
             f"{before['train_steps']:,}); paired differences in points"
             + ("." if read is not None else f"; the first trains across sittings ({folder}/state/)."))
